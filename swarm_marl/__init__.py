@@ -1,0 +1,16 @@
+"""swarm_marl: a multi-agent RL benchmark for robot swarms (A. Priolo's thesis algorithms).
+
+Quick use::
+
+    import swarm_marl
+    env = swarm_marl.parallel_env("aggregation", n_agents=10)   # PettingZoo ParallelEnv
+    obs, infos = env.reset(seed=0)
+"""
+
+from swarm_marl.envs.factory import env, parallel_env, raw_env
+from swarm_marl.scenarios import get_scenario, make_scenario, scenario_names
+
+__version__ = "0.1.0"
+
+__all__ = ["__version__", "env", "get_scenario", "make_scenario", "parallel_env", "raw_env",
+           "scenario_names"]

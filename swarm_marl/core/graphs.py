@@ -1,0 +1,136 @@
+"""Undirected proximity graphs of a batch of swarms (thesis Sec. 3.1, Eq. 3.1.2).
+
+An edge {i, j} exists iff ``||x_i - x_j|| <= r`` (non-strict) for the visibility radius r.
+All functions broadcast over leading batch axes: adjacency matrices are ``(..., N, N)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components as _cc
+
+__all__ = [
+    "proximity_adjacency",
+    "degree",
+    "laplacian",
+    "algebraic_connectivity",
+    "connected_components",
+    "num_edges",
+]
+
+#: above this many robots λ2 is computed with sparse shift-invert Lanczos instead of a dense
+#: eigen-decomposition (same value to solver tolerance; O(N·degree) memory).
+DENSE_EIG_MAX_N = 400
+
+
+def proximity_adjacency(dist: np.ndarray, radius: float, alive: np.ndarray | None = None) -> np.ndarray:
+    """Boolean adjacency of the proximity graph G(t): ``dist_ij <= radius``, no self loops.
+
+    Args:
+        dist: pairwise distances ``(..., N, N)``.
+        radius: visibility radius r > 0.
+        alive: optional ``(..., N)`` mask; robots that are not alive have no edges.
+    """
+    adj = dist <= radius
+    n = dist.shape[-1]
+    idx = np.arange(n)
+    adj[..., idx, idx] = False
+    if alive is not None:
+        adj &= alive[..., :, None] & alive[..., None, :]
+    return adj
+
+
+def degree(adj: np.ndarray) -> np.ndarray:
+    """Degrees ``D_i = |N_i|`` (or weighted degrees), shape ``(..., N)``."""
+    return adj.sum(axis=-1)
+
+
+def num_edges(adj: np.ndarray) -> np.ndarray:
+    """Number of undirected edges ``|E|`` of a symmetric adjacency, shape ``(...)``."""
+    return adj.sum(axis=(-2, -1)) // 2 if adj.dtype == bool else adj.sum(axis=(-2, -1)) / 2
+
+
+def laplacian(adj: np.ndarray) -> np.ndarray:
+    """Graph Laplacian ``L = D - A`` (rows sum to zero); weighted if ``adj`` holds weights."""
+    a = adj.astype(float)
+    lap = -a
+    n = a.shape[-1]
+    idx = np.arange(n)
+    lap[..., idx, idx] += a.sum(axis=-1)
+    return lap
+
+
+def connected_components(adj: np.ndarray, alive: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Connected components of each swarm's graph.
+
+    All swarms of the batch are labelled in one call by treating them as one block-diagonal
+    graph (no Python loop over swarms). Robots that are not alive are not counted.
+
+    Args:
+        adj: boolean adjacency ``(..., N, N)``.
+        alive: optional ``(..., N)`` mask.
+
+    Returns:
+        ``(count, labels)``: number of components ``(...)`` (int64) and per-robot labels
+        ``(..., N)``: the lowest robot index of the robot's component (dead robots get -1).
+    """
+    batch_shape = adj.shape[:-2]
+    n = adj.shape[-1]
+    flat = adj.reshape(-1, n, n)
+    b = flat.shape[0]
+    bi, ii, jj = np.nonzero(flat)
+    offs = bi * n
+    graph = coo_matrix((np.ones(len(ii), dtype=np.int8), (offs + ii, offs + jj)),
+                       shape=(b * n, b * n)).tocsr()
+    ncomp, lab = _cc(graph, directed=False)
+    local = np.tile(np.arange(n), b)
+    comp_min = np.full(ncomp, n, dtype=np.int64)
+    np.minimum.at(comp_min, lab, local)
+    labels = comp_min[lab].reshape(b, n)
+    if alive is None:
+        alive_f = np.ones((b, n), bool)
+    else:
+        alive_f = np.broadcast_to(alive, adj.shape[:-1]).reshape(b, n)
+    labels = np.where(alive_f, labels, -1)
+    count = ((labels == np.arange(n)) & alive_f).sum(axis=1)
+    return count.reshape(batch_shape).astype(np.int64), labels.reshape(batch_shape + (n,))
+
+
+def algebraic_connectivity(adj: np.ndarray, components: np.ndarray | None = None) -> np.ndarray:
+    """Algebraic connectivity λ2(L), the second-smallest Laplacian eigenvalue, shape ``(...)``.
+
+    λ2 > 0 iff the graph is connected. Disconnected graphs (``components > 1``) get exactly 0;
+    a single robot gets 0. Small graphs use a batched dense ``eigvalsh``; graphs with more than
+    ``DENSE_EIG_MAX_N`` robots use scipy's sparse shift-invert Lanczos.
+
+    Args:
+        adj: adjacency ``(..., N, N)`` (boolean or weighted, symmetric).
+        components: optional precomputed component counts ``(...)``.
+    """
+    n = adj.shape[-1]
+    batch_shape = adj.shape[:-2]
+    if n < 2:
+        return np.zeros(batch_shape)
+    if components is None:
+        components, _ = connected_components(adj != 0)
+    connected = np.asarray(components) == 1
+    out = np.zeros(batch_shape)
+    if not connected.any():
+        return out
+    sub = adj[connected]
+    if n <= DENSE_EIG_MAX_N:
+        vals = np.linalg.eigvalsh(laplacian(sub))
+        out[connected] = np.maximum(vals[..., 1], 0.0)
+        return out
+    from scipy.sparse import csr_matrix, diags
+    from scipy.sparse.linalg import eigsh
+
+    res = []
+    for a in sub:  # large swarms come one at a time; this is not a per-step hot path
+        a = csr_matrix(a.astype(float))
+        lap = diags(np.asarray(a.sum(axis=1)).ravel()) - a
+        vals = eigsh(lap.tocsc(), k=2, sigma=-1e-3, which="LM", return_eigenvectors=False)
+        res.append(max(float(np.sort(vals)[1]), 0.0))
+    out[connected] = res
+    return out

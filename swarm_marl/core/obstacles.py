@@ -1,0 +1,183 @@
+"""Static obstacles: closest boundary points and signed distances (thesis Secs. 4.1.4, 4.2).
+
+Three shapes, each stored as arrays with an optional leading batch axis (one layout per swarm)
+so every query broadcasts over ``(B, N, d)`` robot positions:
+
+* **disc** (circle in 2-D, sphere in 3-D): ``centers (M, d)``, ``radii (M,)``;
+* **box** (axis-aligned): ``lows (M, d)``, ``highs (M, d)``;
+* **wall**: a segment with a half-thickness (a capsule), ``starts (M, d)``, ``ends (M, d)``,
+  ``half_widths (M,)``.
+
+Signed distance is positive outside, zero on the boundary, negative inside. The closest
+boundary point is the "virtual robot" of spec §6 / §11.4. Degenerate queries (a robot exactly
+at a disc's centre) pick the ``+x`` direction instead of producing NaN.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarm_marl.core._validate import check_array
+
+__all__ = ["ObstacleSet", "disc_query", "box_query", "wall_query", "closest_obstacle"]
+
+
+def _norm(v):
+    return np.sqrt(np.einsum("...k,...k->...", v, v))
+
+
+def disc_query(pos: np.ndarray, centers: np.ndarray, radii: np.ndarray):
+    """Closest boundary points ``(..., N, M, d)`` and signed distances ``(..., N, M)`` to discs."""
+    rel = pos[..., :, None, :] - centers[..., None, :, :]
+    dist_c = _norm(rel)
+    unit = np.zeros_like(rel)
+    unit[..., 0] = 1.0
+    safe = dist_c > 0
+    unit = np.where(safe[..., None], rel / np.where(safe, dist_c, 1.0)[..., None], unit)
+    r = radii[..., None, :]
+    closest = centers[..., None, :, :] + unit * r[..., None]
+    return closest, dist_c - r
+
+
+def box_query(pos: np.ndarray, lows: np.ndarray, highs: np.ndarray):
+    """Closest boundary points and signed distances to axis-aligned boxes."""
+    p = pos[..., :, None, :]
+    lo = lows[..., None, :, :]
+    hi = highs[..., None, :, :]
+    clamped = np.clip(p, lo, hi)
+    outside_vec = p - clamped
+    out_dist = _norm(outside_vec)
+    inside = out_dist == 0
+    # inside: push to the nearest face
+    to_lo = p - lo
+    to_hi = hi - p
+    face_d = np.minimum(to_lo, to_hi)
+    axis = np.argmin(face_d, axis=-1)
+    depth = np.take_along_axis(face_d, axis[..., None], axis=-1)[..., 0]
+    use_lo = np.take_along_axis(to_lo <= to_hi, axis[..., None], axis=-1)[..., 0]
+    full = np.broadcast_shapes(p.shape, lo.shape)
+    ax = axis[..., None]
+    lo_face = np.take_along_axis(np.broadcast_to(lo, full), ax, axis=-1)[..., 0]
+    hi_face = np.take_along_axis(np.broadcast_to(hi, full), ax, axis=-1)[..., 0]
+    inner = np.array(np.broadcast_to(p, full))
+    np.put_along_axis(inner, ax, np.where(use_lo, lo_face, hi_face)[..., None], axis=-1)
+    closest = np.where(inside[..., None], inner, clamped)
+    signed = np.where(inside, -depth, out_dist)
+    return closest, signed
+
+
+def wall_query(pos: np.ndarray, starts: np.ndarray, ends: np.ndarray, half_widths: np.ndarray):
+    """Closest boundary points and signed distances to walls (segments with half-thickness)."""
+    p = pos[..., :, None, :]
+    a = starts[..., None, :, :]
+    ab = (ends - starts)[..., None, :, :]
+    len2 = np.einsum("...k,...k->...", ab, ab)
+    t = np.einsum("...k,...k->...", p - a, ab) / np.where(len2 > 0, len2, 1.0)
+    t = np.clip(t, 0.0, 1.0)
+    on_seg = a + t[..., None] * ab
+    rel = p - on_seg
+    d = _norm(rel)
+    unit = np.zeros_like(rel)
+    unit[..., 0] = 1.0
+    safe = d > 0
+    unit = np.where(safe[..., None], rel / np.where(safe, d, 1.0)[..., None], unit)
+    hw = half_widths[..., None, :]
+    return on_seg + unit * hw[..., None], d - hw
+
+
+@dataclass(frozen=True)
+class ObstacleSet:
+    """A field of static obstacles (discs, boxes, walls), optionally one layout per swarm.
+
+    Arrays may carry a leading batch axis ``B`` (one layout per swarm) or none (shared).
+
+    Args:
+        disc_centers, disc_radii: discs, ``(M, d)`` and ``(M,)`` (radii > 0).
+        box_lows, box_highs: boxes, ``(M, d)`` each with ``lows < highs``.
+        wall_starts, wall_ends, wall_half_widths: walls, ``(M, d)``, ``(M, d)``, ``(M,)`` (>= 0).
+    """
+
+    dim: int = 2
+    disc_centers: np.ndarray = field(default=None)
+    disc_radii: np.ndarray = field(default=None)
+    box_lows: np.ndarray = field(default=None)
+    box_highs: np.ndarray = field(default=None)
+    wall_starts: np.ndarray = field(default=None)
+    wall_ends: np.ndarray = field(default=None)
+    wall_half_widths: np.ndarray = field(default=None)
+
+    def __post_init__(self) -> None:
+        d = self.dim
+        def arr(name, value, tail):
+            if value is None:
+                return np.zeros((0,) + tail)
+            a = check_array(name, value)
+            if a.ndim not in (len(tail) + 1, len(tail) + 2) or a.shape[a.ndim - len(tail):] != tail:
+                raise ValueError(f"obstacles.{name} must have shape (M,{','.join(map(str, tail))}) "
+                                 f"or (B, M,{','.join(map(str, tail))}), got {a.shape}")
+            return a
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        set_("disc_centers", arr("disc_centers", self.disc_centers, (d,)))
+        set_("disc_radii", arr("disc_radii", self.disc_radii, ()))
+        set_("box_lows", arr("box_lows", self.box_lows, (d,)))
+        set_("box_highs", arr("box_highs", self.box_highs, (d,)))
+        set_("wall_starts", arr("wall_starts", self.wall_starts, (d,)))
+        set_("wall_ends", arr("wall_ends", self.wall_ends, (d,)))
+        set_("wall_half_widths", arr("wall_half_widths", self.wall_half_widths, ()))
+        if self.disc_centers.shape[:-1] != self.disc_radii.shape:
+            raise ValueError("obstacles.disc_centers and disc_radii disagree on the number of discs")
+        if np.any(self.disc_radii <= 0):
+            raise ValueError("obstacles.disc_radii must be > 0")
+        if self.box_lows.shape != self.box_highs.shape or np.any(self.box_lows >= self.box_highs):
+            raise ValueError("obstacles.box_lows must be < box_highs elementwise, same shapes")
+        if (self.wall_starts.shape != self.wall_ends.shape
+                or self.wall_starts.shape[:-1] != self.wall_half_widths.shape):
+            raise ValueError("obstacles.wall_starts, wall_ends, wall_half_widths disagree in shape")
+        if np.any(self.wall_half_widths < 0):
+            raise ValueError("obstacles.wall_half_widths must be >= 0")
+
+    @property
+    def count(self) -> int:
+        """Number of obstacles per swarm."""
+        return (self.disc_radii.shape[-1] + self.box_lows.shape[-2] + self.wall_half_widths.shape[-1])
+
+    def query(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closest boundary point ``(..., N, M, d)`` and signed distance ``(..., N, M)`` to each obstacle."""
+        parts_p, parts_d = [], []
+        if self.disc_radii.shape[-1]:
+            p, s = disc_query(pos, self.disc_centers, self.disc_radii)
+            parts_p.append(p)
+            parts_d.append(s)
+        if self.box_lows.shape[-2]:
+            p, s = box_query(pos, self.box_lows, self.box_highs)
+            parts_p.append(p)
+            parts_d.append(s)
+        if self.wall_half_widths.shape[-1]:
+            p, s = wall_query(pos, self.wall_starts, self.wall_ends, self.wall_half_widths)
+            parts_p.append(p)
+            parts_d.append(s)
+        if not parts_p:
+            shape = pos.shape[:-1] + (0,)
+            return np.zeros(shape + (pos.shape[-1],)), np.zeros(shape)
+        full = np.broadcast_shapes(*[q.shape for q in parts_d])
+        return (np.concatenate([np.broadcast_to(q, full[:-1] + q.shape[-2:])
+                                for q in parts_p], axis=-2),
+                np.concatenate([np.broadcast_to(q, full[:-1] + q.shape[-1:]) for q in parts_d], axis=-1))
+
+
+def closest_obstacle(obstacles: ObstacleSet, pos: np.ndarray):
+    """The single closest obstacle boundary point per robot (the 4.2 "virtual robot").
+
+    Returns:
+        ``(point, signed_distance, index)`` with shapes ``(..., N, d)``, ``(..., N)``, ``(..., N)``;
+        with no obstacles the distance is ``+inf`` and the index ``-1``.
+    """
+    pts, sd = obstacles.query(pos)
+    if sd.shape[-1] == 0:
+        return np.zeros_like(pos), np.full(pos.shape[:-1], np.inf), np.full(pos.shape[:-1], -1)
+    idx = np.argmin(sd, axis=-1)
+    best = np.take_along_axis(sd, idx[..., None], axis=-1)[..., 0]
+    point = np.take_along_axis(pts, idx[..., None, None], axis=-2)[..., 0, :]
+    return point, best, idx

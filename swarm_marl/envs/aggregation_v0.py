@@ -1,0 +1,9 @@
+"""``aggregation`` v0 as a PettingZoo-style module: ``env()``, ``parallel_env()``, ``raw_env()``.
+
+See :mod:`swarm_marl.scenarios.aggregation` for the full description.
+"""
+
+from swarm_marl.envs._versioned import versioned
+
+globals().update(versioned("aggregation"))
+__all__ = ["env", "parallel_env", "raw_env"]

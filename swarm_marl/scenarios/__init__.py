@@ -1,0 +1,34 @@
+"""Scenarios: one file each, registered by name (see :mod:`swarm_marl.scenarios.base`)."""
+
+from swarm_marl.scenarios.base import (
+    MAX_NEIGHBORS_CAP,
+    ObservationLayout,
+    ObsField,
+    Scenario,
+    ScenarioParams,
+    StepResult,
+    SwarmState,
+)
+from swarm_marl.scenarios.registry import get_scenario, register, scenario_names
+from swarm_marl.scenarios import aggregation  # noqa: F401  (registers the scenario)
+
+__all__ = [
+    "MAX_NEIGHBORS_CAP",
+    "ObsField",
+    "ObservationLayout",
+    "Scenario",
+    "ScenarioParams",
+    "StepResult",
+    "SwarmState",
+    "get_scenario",
+    "register",
+    "scenario_names",
+]
+
+
+def make_scenario(name: str, **params) -> Scenario:
+    """Instantiate the scenario ``name`` with validated parameters."""
+    return get_scenario(name)(**params)
+
+
+__all__.append("make_scenario")

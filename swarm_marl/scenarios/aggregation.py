@@ -1,0 +1,92 @@
+"""Aggregation with local interactions (thesis Sec. 3.3; spec §3, §11.3).
+
+Description
+-----------
+``n_agents`` kinematic robots (ẋ_i = u_i) start scattered in a box and must gather into a
+cohesive swarm at the equilibrium spacing δ of the interaction law, seeing only the robots
+within the visibility radius r. The analytic baselines (``local_aggregation``, ``gazi_passino``,
+``saturated_aggregation``) solve it with the thesis' laws; learners get the same observations.
+
+Action space
+------------
+``Box(-1, 1, (dim,), float32)`` per agent: a velocity command scaled by ``max_speed`` and then
+saturated by ``saturation`` (``norm``: ||v|| <= k; ``box``: per axis; ``smooth``: Eq. 4.1.1).
+
+Observation space
+-----------------
+A flat ``Box`` (float32, finite bounds) with this layout (K = ``max_neighbors``, d = ``dim``;
+``env.observation_layout`` gives the slices), or the dict form with ``obs_mode="dict"``:
+
+======================  ==========  =================  =================================================
+field                   shape       bounds             meaning
+======================  ==========  =================  =================================================
+``velocity``            (d,)        [-k, k]            own velocity applied in the last step
+``neighbor_count``      (1,)        [0, n-1]           number of robots within r
+``neighbor_rel_pos``    (K, d)      [-r, r]            x_j - x_i of the K nearest visible robots
+``neighbor_rel_vel``    (K, d)      [-2k, 2k]          v_j - v_i for the same slots
+``neighbor_mask``       (K,)        [0, 1]             1 for a filled slot, 0 for an empty one
+======================  ==========  =================  =================================================
+
+Slots are sorted by distance (ties by robot index); nothing beyond r is visible.
+
+Rewards
+-------
+Per robot, ``Σ_term reward_weights[term] · term`` with (defaults in brackets):
+
+* ``cohesion`` [1.0]: ``-mean_j [J(ρ_ij) - J(δ)] / [J(r) - J(δ)]`` over visible neighbours
+  (J = pair potential of the interaction law, minimum at δ; clipped at 2 per pair).
+* ``collision`` [1.0]: minus the number of visible neighbours closer than ``collision_distance``.
+* ``connectivity`` [1.0]: -1 when the robot sees nobody, minus ``(C - 1)/(n - 1)`` for a proximity
+  graph with C connected components (shared by the team).
+* ``effort`` [0.05]: ``-||v||² / k²``.
+
+Each term's value per agent is in ``infos[agent]["reward_terms"]``; swarm metrics
+(``radius_max``, ``radius_rms``, ``min_distance``, ``collisions``, ``components``, ``lambda2``,
+``saturation_fraction``, ``alive``) are in ``infos[agent]["metrics"]``.
+
+Starting state
+--------------
+Positions uniform in ``[-s, s]^d`` with ``s = init_spread`` (default: scaled with n to a mean
+degree of about ``2 ln n + 4``), resampled until the proximity graph is connected; zero
+velocities. ``reset(options={"initial_positions": array(n, d)})`` fixes the start.
+
+Episode end
+-----------
+No termination; truncation after ``max_cycles`` steps (default 500).
+
+Arguments
+---------
+All :class:`~swarm_marl.scenarios.base.ScenarioParams` fields (``n_agents=10``, ``dim=2``,
+``visibility_radius=3``, ``max_speed=1``, ``dt=0.05``, ``max_cycles=500``, ``max_neighbors``,
+``saturation="norm"``, ``interaction`` (exponential a=0.5, b=2, c=1: δ≈1.177, β≈0.858),
+``reward_weights``, ``collision_distance=0.25``, ``init_spread``, ``connected_start=True``,
+``max_init_tries=100``, ``compute_lambda2=True``), plus the adapter's ``render_mode`` and
+``obs_mode``.
+
+Version history
+---------------
+* v0: initial release.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from swarm_marl.scenarios.base import Scenario, ScenarioParams
+from swarm_marl.scenarios.registry import register
+
+__all__ = ["AggregationParams", "Aggregation"]
+
+
+@dataclass(frozen=True)
+class AggregationParams(ScenarioParams):
+    """Parameters of ``aggregation``: exactly the common :class:`ScenarioParams`."""
+
+
+@register
+class Aggregation(Scenario):
+    """Aggregation with local interactions (see the module docstring)."""
+
+    name = "aggregation"
+    version = 0
+    Params = AggregationParams

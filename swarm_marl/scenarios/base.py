@@ -1,0 +1,472 @@
+"""The scenario extension point: a validated params dataclass plus whole-population hooks.
+
+A scenario is one file that defines
+
+* a frozen ``Params`` dataclass (subclass of :class:`ScenarioParams`) whose ``__post_init__``
+  validates every field and fails with a message naming it and its allowed range;
+* a :class:`Scenario` subclass, registered with :func:`swarm_marl.scenarios.register`,
+  overriding the hooks it needs:
+
+  ========================  ==========================================================  ========
+  hook                      computes, for all B swarms and N robots at once               required
+  ========================  ==========================================================  ========
+  ``initial_state``         the starting :class:`SwarmState`                            no
+  ``extra_fields``          scenario observation fields beyond the common ones          no
+  ``observe_extra``         their values ``{name: (B, N, *shape)}``                     no
+  ``reward_terms``          ``{term: (B, N)}``, each signed as a reward                 no
+  ``terminations``          ``(B, N)`` booleans                                          no
+  ``advance``               the next state from applied velocities (dynamics)           no
+  ``extra_metrics``         ``{name: (B,)}`` swarm metrics beyond the common ones       no
+  ========================  ==========================================================  ========
+
+The base class composes them into :meth:`Scenario.step`, a pure function of (state, actions):
+it saturates the actions, integrates, builds the :class:`~swarm_marl.core.LocalGraph` once and
+hands it to observations, rewards, terminations and metrics. Time limits, auto-reset and
+agent dicts belong to the adapters in :mod:`swarm_marl.envs`, not here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Mapping
+
+import numpy as np
+
+from swarm_marl.core import rewards as R
+from swarm_marl.core._validate import check_choice, check_int, check_real
+from swarm_marl.core.context import LocalGraph
+from swarm_marl.core.graphs import connected_components, proximity_adjacency
+from swarm_marl.core.geometry import pairwise_distances
+from swarm_marl.core.interactions import Interaction, make_interaction
+from swarm_marl.core.metrics import cohesion_metrics, collision_pairs, min_pairwise_distance
+from swarm_marl.core.neighbors import gather_relative
+from swarm_marl.core.saturation import SATURATIONS, integrate, saturate
+
+__all__ = [
+    "MAX_NEIGHBORS_CAP",
+    "ObsField",
+    "ObservationLayout",
+    "Scenario",
+    "ScenarioParams",
+    "StepResult",
+    "SwarmState",
+]
+
+#: default number of neighbour slots is ``min(n_agents - 1, MAX_NEIGHBORS_CAP)``.
+MAX_NEIGHBORS_CAP = 16
+
+
+# ---------------------------------------------------------------------------------------------
+# parameters
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ScenarioParams:
+    """Parameters every scenario accepts (defaults: spec §11.3, the thesis' plotted set).
+
+    Args:
+        n_agents: number of robots n (>= 1).
+        dim: workspace dimension d (2 or 3).
+        visibility_radius: sensing radius r (> 0); a robot sees exactly the robots within r.
+        max_speed: maximum speed k (> 0); actions in [-1, 1] are scaled by it.
+        dt: control period in seconds (> 0); velocities are held constant over it.
+        max_cycles: episode length in steps (>= 1), enforced by the adapters as truncation.
+        max_neighbors: neighbour slots K in the observation (0 <= K <= n - 1);
+            ``None`` means ``min(n - 1, MAX_NEIGHBORS_CAP)``.
+        saturation: actuator model, ``"norm"``, ``"box"`` or ``"smooth"`` (Eq. 4.1.1).
+        interaction: the law g used by the cohesion reward (and the baselines): an
+            :class:`~swarm_marl.core.Interaction`, a dict of its fields or a family name.
+        reward_weights: weights of the reward terms; missing terms keep their defaults.
+        collision_distance: two robots closer than this collide (> 0).
+        init_spread: half-side of the box the robots start in; ``None`` scales it with n so
+            the initial graph has a mean degree of about ``min(n - 1, 2 ln n + 4)``.
+        connected_start: resample starting positions until the proximity graph is connected
+            (up to ``max_init_tries`` times, then a clear error).
+        max_init_tries: resampling budget for ``connected_start`` (>= 1).
+        compute_lambda2: report λ2 in the metrics (a dense eigen-decomposition per step).
+    """
+
+    n_agents: int = 10
+    dim: int = 2
+    visibility_radius: float = 3.0
+    max_speed: float = 1.0
+    dt: float = 0.05
+    max_cycles: int = 500
+    max_neighbors: int | None = None
+    saturation: str = "norm"
+    interaction: Any = None
+    reward_weights: Mapping[str, float] | None = None
+    collision_distance: float = 0.25
+    init_spread: float | None = None
+    connected_start: bool = True
+    max_init_tries: int = 100
+    compute_lambda2: bool = True
+
+    #: reward terms of the scenario and their default weights
+    DEFAULT_REWARD_WEIGHTS: ClassVar[dict[str, float]] = {
+        "cohesion": 1.0, "collision": 1.0, "connectivity": 1.0, "effort": 0.05}
+
+    def __post_init__(self) -> None:
+        s = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        s("n_agents", check_int("n_agents", self.n_agents, low=1))
+        s("dim", check_int("dim", self.dim, low=2, high=3))
+        s("visibility_radius", check_real("visibility_radius", self.visibility_radius,
+                                          low=0.0, low_open=True))
+        s("max_speed", check_real("max_speed", self.max_speed, low=0.0, low_open=True))
+        s("dt", check_real("dt", self.dt, low=0.0, low_open=True))
+        s("max_cycles", check_int("max_cycles", self.max_cycles, low=1))
+        n = self.n_agents
+        if self.max_neighbors is None:
+            s("max_neighbors", min(n - 1, MAX_NEIGHBORS_CAP))
+        else:
+            s("max_neighbors", check_int("max_neighbors", self.max_neighbors, low=0, high=n - 1))
+        check_choice("saturation", self.saturation, SATURATIONS)
+        s("interaction", make_interaction(self.interaction))
+        s("collision_distance", check_real("collision_distance", self.collision_distance,
+                                           low=0.0, low_open=True))
+        if self.init_spread is not None:
+            s("init_spread", check_real("init_spread", self.init_spread, low=0.0, low_open=True))
+        if not isinstance(self.connected_start, (bool, np.bool_)):
+            raise ValueError(f"connected_start must be a bool, got {self.connected_start!r}")
+        s("max_init_tries", check_int("max_init_tries", self.max_init_tries, low=1))
+        if not isinstance(self.compute_lambda2, (bool, np.bool_)):
+            raise ValueError(f"compute_lambda2 must be a bool, got {self.compute_lambda2!r}")
+        weights = dict(self.DEFAULT_REWARD_WEIGHTS)
+        if self.reward_weights is not None:
+            if not isinstance(self.reward_weights, Mapping):
+                raise ValueError("reward_weights must be a dict {term: weight}, got "
+                                 f"{type(self.reward_weights).__name__}")
+            for key, w in self.reward_weights.items():
+                if key not in weights:
+                    raise ValueError(f"reward_weights has unknown term {key!r}; terms of this "
+                                     f"scenario: {sorted(weights)}")
+                weights[key] = check_real(f"reward_weights[{key!r}]", w)
+        s("reward_weights", weights)
+
+    @property
+    def spread(self) -> float:
+        """Half-side of the starting box (``init_spread`` or the density-based default)."""
+        if self.init_spread is not None:
+            return self.init_spread
+        n, d, r = self.n_agents, self.dim, self.visibility_radius
+        if n == 1:
+            return r / 2
+        m = min(n - 1.0, max(2.0 * math.log(n) + 4.0, 1.0))
+        # mean degree ≈ n · vol(ball r) / (2s)^d
+        ball = math.pi * r**2 if d == 2 else 4.0 / 3.0 * math.pi * r**3
+        return 0.5 * (n * ball / m) ** (1.0 / d)
+
+    def replace(self, **changes: Any) -> "ScenarioParams":
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> "ScenarioParams":
+        """Build validated params; an unknown keyword fails naming it and the allowed ones."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(kwargs) - set(names))
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {unknown} for {cls.__name__}; allowed: {names}")
+        return cls(**kwargs)
+
+
+# ---------------------------------------------------------------------------------------------
+# state and observation layout
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class SwarmState:
+    """State of B swarms as a struct of arrays.
+
+    Attributes:
+        pos: positions ``(B, N, d)`` (float64).
+        vel: velocities applied in the last step ``(B, N, d)``.
+        alive: robots still operating ``(B, N)``.
+        t: steps taken since reset ``(B,)``.
+        extras: scenario-specific per-swarm arrays, each with leading axis B.
+    """
+
+    pos: np.ndarray
+    vel: np.ndarray
+    alive: np.ndarray
+    t: np.ndarray
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def copy(self) -> "SwarmState":
+        return SwarmState(self.pos.copy(), self.vel.copy(), self.alive.copy(), self.t.copy(),
+                          {k: v.copy() for k, v in self.extras.items()})
+
+    def select(self, index) -> "SwarmState":
+        """The sub-batch ``index`` (a slice, mask or index array), as a copy."""
+        return SwarmState(self.pos[index].copy(), self.vel[index].copy(), self.alive[index].copy(),
+                          self.t[index].copy(), {k: v[index].copy() for k, v in self.extras.items()})
+
+    def assign(self, index, other: "SwarmState") -> None:
+        """Overwrite the swarms ``index`` with ``other`` (used by auto-reset)."""
+        self.pos[index] = other.pos
+        self.vel[index] = other.vel
+        self.alive[index] = other.alive
+        self.t[index] = other.t
+        for k, v in other.extras.items():
+            self.extras[k][index] = v
+
+
+@dataclass(frozen=True)
+class ObsField:
+    """One named block of the observation vector, with finite bounds."""
+
+    name: str
+    shape: tuple[int, ...]
+    low: float
+    high: float
+    doc: str = ""
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.shape, dtype=np.int64))
+
+
+class ObservationLayout:
+    """The flat observation vector as an ordered list of named fields (no magic indices).
+
+    ``layout.slices[name]`` is the slice of the flat vector holding field ``name``, whose
+    per-agent shape is ``layout.shapes[name]``.
+    """
+
+    def __init__(self, fields: list[ObsField]) -> None:
+        self.fields = list(fields)
+        self.slices: dict[str, slice] = {}
+        self.shapes: dict[str, tuple[int, ...]] = {}
+        start = 0
+        for f in self.fields:
+            self.slices[f.name] = slice(start, start + f.size)
+            self.shapes[f.name] = f.shape
+            start += f.size
+        self.size = start
+        self.low = np.concatenate([np.full(f.size, f.low, np.float32) for f in self.fields]) \
+            if self.fields else np.zeros(0, np.float32)
+        self.high = np.concatenate([np.full(f.size, f.high, np.float32) for f in self.fields]) \
+            if self.fields else np.zeros(0, np.float32)
+
+    def flatten(self, values: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Pack ``{name: (B, N, *shape)}`` into a new float32 array ``(B, N, size)``."""
+        first = next(iter(values.values()))
+        out = np.empty(first.shape[:2] + (self.size,), np.float32)
+        for f in self.fields:
+            v = values[f.name]
+            out[..., self.slices[f.name]] = v.reshape(v.shape[:2] + (f.size,))
+        return out
+
+    def unflatten(self, flat: np.ndarray) -> dict[str, np.ndarray]:
+        """Views of a flat observation ``(..., size)`` as ``{name: (..., *shape)}``."""
+        lead = flat.shape[:-1]
+        return {f.name: flat[..., self.slices[f.name]].reshape(lead + f.shape) for f in self.fields}
+
+    def table(self) -> str:
+        """A Markdown table of the layout (for docs)."""
+        rows = ["| field | slice | shape | bounds | meaning |", "|---|---|---|---|---|"]
+        for f in self.fields:
+            sl = self.slices[f.name]
+            rows.append(f"| `{f.name}` | {sl.start}:{sl.stop} | {f.shape} | [{f.low:g}, {f.high:g}] "
+                        f"| {f.doc} |")
+        return "\n".join(rows)
+
+
+@dataclass
+class StepResult:
+    """Outputs of one batched step (arrays with leading axes ``(B, N)`` or ``(B,)``)."""
+
+    state: SwarmState
+    obs: dict[str, np.ndarray]
+    reward: np.ndarray
+    terms: dict[str, np.ndarray]
+    terminated: np.ndarray
+    metrics: dict[str, np.ndarray]
+    saturated: np.ndarray
+    graph: LocalGraph
+
+
+# ---------------------------------------------------------------------------------------------
+# the scenario
+# ---------------------------------------------------------------------------------------------
+class Scenario:
+    """Base class of all scenarios; subclasses override hooks (see the module docstring)."""
+
+    name: ClassVar[str] = ""
+    version: ClassVar[int] = 0
+    Params: ClassVar[type[ScenarioParams]] = ScenarioParams
+
+    def __init__(self, params: ScenarioParams | None = None, **kwargs: Any) -> None:
+        if params is None:
+            params = self.Params.from_kwargs(**kwargs)
+        elif kwargs:
+            params = params.replace(**kwargs)
+        if not isinstance(params, self.Params):
+            raise ValueError(f"{type(self).__name__} needs {self.Params.__name__}, got "
+                             f"{type(params).__name__}")
+        self.params = params
+        self.layout = ObservationLayout(self.observation_fields())
+
+    # -- observation layout -------------------------------------------------------------
+    def observation_fields(self) -> list[ObsField]:
+        """Common fields (own velocity, neighbour count, neighbour slots) around the extras."""
+        p = self.params
+        d, k, r, v = p.dim, p.max_neighbors, p.visibility_radius, p.max_speed
+        return [
+            ObsField("velocity", (d,), -v, v, "own velocity applied in the last step"),
+            *self.extra_fields(),
+            ObsField("neighbor_count", (1,), 0.0, float(max(p.n_agents - 1, 0)),
+                     "number of robots within r (all of them, not only the K slots)"),
+            ObsField("neighbor_rel_pos", (k, d), -r, r,
+                     "x_j - x_i of the K nearest visible robots, nearest first; 0 in empty slots"),
+            ObsField("neighbor_rel_vel", (k, d), -2 * v, 2 * v, "v_j - v_i for the same slots"),
+            ObsField("neighbor_mask", (k,), 0.0, 1.0, "1 for a filled slot, 0 for an empty one"),
+        ]
+
+    def extra_fields(self) -> list[ObsField]:
+        """Scenario-specific observation fields (placed after ``velocity``)."""
+        return []
+
+    # -- hooks ----------------------------------------------------------------------------
+    def initial_state(self, rng: np.random.Generator, batch: int,
+                      options: Mapping[str, Any] | None = None) -> SwarmState:
+        """Starting state of ``batch`` swarms.
+
+        ``options["initial_positions"]`` (``(n, d)`` or ``(batch, n, d)``) fixes the start;
+        otherwise positions are uniform in ``[-s, s]^d`` (``s = params.spread``), resampled
+        until the proximity graph is connected when ``params.connected_start``.
+        """
+        p = self.params
+        n, d = p.n_agents, p.dim
+        options = dict(options or {})
+        given = options.get("initial_positions")
+        if given is not None:
+            pos = np.asarray(given, dtype=float)
+            if pos.shape == (n, d):
+                pos = np.broadcast_to(pos, (batch, n, d)).copy()
+            elif pos.shape != (batch, n, d):
+                raise ValueError(f"options['initial_positions'] must have shape ({n}, {d}) or "
+                                 f"({batch}, {n}, {d}), got {pos.shape}")
+            if not np.all(np.isfinite(pos)):
+                raise ValueError("options['initial_positions'] must be finite")
+        else:
+            pos = self.sample_positions(rng, batch)
+        zeros = np.zeros((batch, n, d))
+        return SwarmState(pos=pos.copy(), vel=zeros, alive=np.ones((batch, n), bool),
+                          t=np.zeros(batch, np.int64), extras=self.initial_extras(rng, batch, pos))
+
+    def sample_positions(self, rng: np.random.Generator, batch: int) -> np.ndarray:
+        """Uniform positions in the starting box, resampling disconnected swarms (vectorized)."""
+        p = self.params
+        n, d, s = p.n_agents, p.dim, p.spread
+        pos = rng.uniform(-s, s, size=(batch, n, d))
+        if not p.connected_start or n == 1:
+            return pos
+        for _ in range(p.max_init_tries):
+            adj = proximity_adjacency(pairwise_distances(pos), p.visibility_radius)
+            bad = connected_components(adj)[0] != 1
+            if not bad.any():
+                return pos
+            pos[bad] = rng.uniform(-s, s, size=(int(bad.sum()), n, d))
+        raise ValueError(
+            f"could not sample a connected start in max_init_tries={p.max_init_tries} tries "
+            f"with init_spread={s:.3g} and visibility_radius={p.visibility_radius:g}: lower "
+            "init_spread, raise visibility_radius or max_init_tries, or set connected_start=False")
+
+    def initial_extras(self, rng: np.random.Generator, batch: int, pos: np.ndarray) -> dict[str, np.ndarray]:
+        """Scenario-specific state at reset (e.g. goals, path progress)."""
+        return {}
+
+    def observe_extra(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
+        """Values of :meth:`extra_fields`, ``{name: (B, N, *shape)}``."""
+        return {}
+
+    def advance(self, state: SwarmState, vel: np.ndarray) -> SwarmState:
+        """Dynamics: the next state when robots apply ``vel`` for one period (x' = u)."""
+        return SwarmState(integrate(state.pos, vel, self.params.dt), vel, state.alive,
+                          state.t + 1, state.extras)
+
+    def reward_terms(self, state: SwarmState, graph: LocalGraph, vel: np.ndarray) -> dict[str, np.ndarray]:
+        """The common terms: cohesion, collision, connectivity, effort (each ``(B, N)``)."""
+        p = self.params
+        nd, nm = graph.nb_dist, graph.nb_mask
+        n_alive = state.alive.sum(axis=-1)
+        return {
+            "cohesion": R.cohesion_term(nd, nm, p.interaction, p.visibility_radius),
+            "collision": R.collision_term(nd, nm, p.collision_distance),
+            "connectivity": R.isolation_term(nm) + R.components_term(graph.components, n_alive,
+                                                                      p.n_agents),
+            "effort": R.effort_term(vel, p.max_speed),
+        }
+
+    def terminations(self, state: SwarmState, graph: LocalGraph) -> np.ndarray:
+        """Per-robot termination ``(B, N)``; the base scenarios never terminate."""
+        return np.zeros(state.alive.shape, bool)
+
+    def extra_metrics(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
+        """Scenario-specific swarm metrics ``{name: (B,)}``."""
+        return {}
+
+    # -- composition ----------------------------------------------------------------------
+    def perceive(self, state: SwarmState) -> LocalGraph:
+        """Build the step's :class:`LocalGraph` (computed once, shared by everything after)."""
+        p = self.params
+        return LocalGraph(state.pos, state.alive, p.visibility_radius, p.max_neighbors)
+
+    def observe(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
+        """All observation fields ``{name: (B, N, *shape)}`` (float64; packed by the layout)."""
+        obs = {"velocity": state.vel,
+               "neighbor_count": graph.degree[..., None].astype(float),
+               "neighbor_rel_pos": gather_relative(state.pos, graph.nb_idx, graph.nb_mask),
+               "neighbor_rel_vel": gather_relative(state.vel, graph.nb_idx, graph.nb_mask),
+               "neighbor_mask": graph.nb_mask.astype(float)}
+        obs.update(self.observe_extra(state, graph))
+        return obs
+
+    def metrics(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
+        """Swarm metrics ``{name: (B,)}``: cohesion radii, min distance, collisions, graph."""
+        p = self.params
+        out = cohesion_metrics(state.pos, state.alive)
+        out["min_distance"] = min_pairwise_distance(graph.dist, state.alive)
+        out["collisions"] = collision_pairs(graph.dist, state.alive, p.collision_distance)
+        out["components"] = graph.components
+        if p.compute_lambda2:
+            out["lambda2"] = graph.lambda2
+        out["alive"] = state.alive.sum(axis=-1)
+        out.update(self.extra_metrics(state, graph))
+        return out
+
+    def weighted_reward(self, terms: Mapping[str, np.ndarray]) -> np.ndarray:
+        """``Σ_term weight·term`` per robot ``(B, N)``."""
+        w = self.params.reward_weights
+        total = None
+        for key, value in terms.items():
+            part = w[key] * value
+            total = part if total is None else total + part
+        return total
+
+    def reset(self, rng: np.random.Generator, batch: int,
+              options: Mapping[str, Any] | None = None) -> tuple[SwarmState, LocalGraph, dict]:
+        """Initial state, its graph and its observation fields."""
+        state = self.initial_state(rng, batch, options)
+        graph = self.perceive(state)
+        return state, graph, self.observe(state, graph)
+
+    def step(self, state: SwarmState, actions: np.ndarray) -> StepResult:
+        """One synchronous step of all swarms: a pure function of ``(state, actions)``.
+
+        Args:
+            state: current state (not modified).
+            actions: normalised actions ``(B, N, d)``, already checked finite by the adapter.
+        """
+        vel, saturated = saturate(actions, self.params.saturation, self.params.max_speed)
+        vel = vel * state.alive[..., None]
+        saturated &= state.alive
+        new = self.advance(state, vel)
+        graph = self.perceive(new)
+        terms = self.reward_terms(new, graph, vel)
+        metrics = self.metrics(new, graph)
+        metrics["saturation_fraction"] = saturated.sum(axis=-1) / np.maximum(new.alive.sum(axis=-1), 1)
+        return StepResult(state=new, obs=self.observe(new, graph), reward=self.weighted_reward(terms),
+                          terms=terms, terminated=self.terminations(new, graph), metrics=metrics,
+                          saturated=saturated, graph=graph)
