@@ -1,0 +1,1 @@
+"""Analytic baselines: the thesis control laws, theorem bounds and consensus estimators."""
