@@ -37,9 +37,11 @@ class LocalGraph:
     def __init__(self, pos: np.ndarray, alive: np.ndarray, radius: float, k: int) -> None:
         self.pos = pos
         self.alive = alive
+        #: ``None`` when every robot is alive (lets kernels skip the masking)
+        self.alive_or_none = None if alive.all() else alive
         self.radius = radius
         self.dist = pairwise_distances(pos)
-        self.adj = proximity_adjacency(self.dist, radius, alive)
+        self.adj = proximity_adjacency(self.dist, radius, self.alive_or_none)
         self.nb_idx, self.nb_mask, self.nb_dist = select_neighbors(self.dist, self.adj, k)
 
     @cached_property
@@ -49,7 +51,7 @@ class LocalGraph:
 
     @cached_property
     def _components(self) -> tuple[np.ndarray, np.ndarray]:
-        return connected_components(self.adj, self.alive)
+        return connected_components(self.adj, self.alive_or_none)
 
     @property
     def components(self) -> np.ndarray:

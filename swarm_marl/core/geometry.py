@@ -30,13 +30,26 @@ def pairwise_displacements(pos: np.ndarray) -> np.ndarray:
 def pairwise_distances(pos: np.ndarray, disp: np.ndarray | None = None) -> np.ndarray:
     """Euclidean distances ``||x_i - x_j||``, shape ``(..., N, N)`` (zero on the diagonal).
 
+    Computed one coordinate at a time (no ``(..., N, N, d)`` temporary), so each entry is
+    ``sqrt(Σ_m (x_im - x_jm)²)`` summed in coordinate order; the spatial-index path for large
+    swarms uses the same formula and gets bit-identical values.
+
     Args:
         pos: positions, shape ``(..., N, d)``.
         disp: optional precomputed :func:`pairwise_displacements` of ``pos``.
     """
-    if disp is None:
-        disp = pairwise_displacements(pos)
-    return np.sqrt(np.einsum("...k,...k->...", disp, disp))
+    if disp is not None:
+        return np.sqrt(np.einsum("...k,...k->...", disp, disp))
+    out = None
+    for m in range(pos.shape[-1]):
+        c = pos[..., m]
+        diff = c[..., :, None] - c[..., None, :]
+        diff *= diff
+        if out is None:
+            out = diff
+        else:
+            out += diff
+    return np.sqrt(out, out=out)
 
 
 def barycenter(pos: np.ndarray, alive: np.ndarray | None = None) -> np.ndarray:

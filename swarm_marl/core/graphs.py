@@ -7,7 +7,7 @@ All functions broadcast over leading batch axes: adjacency matrices are ``(..., 
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
+from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components as _cc
 
 __all__ = [
@@ -22,6 +22,10 @@ __all__ = [
 #: above this many robots λ2 is computed with sparse shift-invert Lanczos instead of a dense
 #: eigen-decomposition (same value to solver tolerance; O(N·degree) memory).
 DENSE_EIG_MAX_N = 400
+
+#: graphs up to this size are labelled by a batched boolean transitive closure (matmuls);
+#: larger ones by scipy's connected_components on the block-diagonal batch graph.
+DENSE_CLOSURE_MAX_N = 24
 
 
 def proximity_adjacency(dist: np.ndarray, radius: float, alive: np.ndarray | None = None) -> np.ndarray:
@@ -79,22 +83,64 @@ def connected_components(adj: np.ndarray, alive: np.ndarray | None = None) -> tu
     n = adj.shape[-1]
     flat = adj.reshape(-1, n, n)
     b = flat.shape[0]
-    bi, ii, jj = np.nonzero(flat)
-    offs = bi * n
-    graph = coo_matrix((np.ones(len(ii), dtype=np.int8), (offs + ii, offs + jj)),
-                       shape=(b * n, b * n)).tocsr()
-    ncomp, lab = _cc(graph, directed=False)
-    local = np.tile(np.arange(n), b)
-    comp_min = np.full(ncomp, n, dtype=np.int64)
-    np.minimum.at(comp_min, lab, local)
-    labels = comp_min[lab].reshape(b, n)
-    if alive is None:
-        alive_f = np.ones((b, n), bool)
+    if n <= DENSE_CLOSURE_MAX_N:
+        labels = _labels_by_closure(flat)
     else:
+        labels = _labels_by_scipy(flat)
+    roots = labels == np.arange(n)
+    if alive is not None:
         alive_f = np.broadcast_to(alive, adj.shape[:-1]).reshape(b, n)
-    labels = np.where(alive_f, labels, -1)
-    count = ((labels == np.arange(n)) & alive_f).sum(axis=1)
-    return count.reshape(batch_shape).astype(np.int64), labels.reshape(batch_shape + (n,))
+        labels = np.where(alive_f, labels, -1)
+        roots &= alive_f
+    count = roots.sum(axis=1)
+    return count.reshape(batch_shape), labels.reshape(batch_shape + (n,))
+
+
+def _labels_by_closure(flat: np.ndarray) -> np.ndarray:
+    """Lowest member index per robot via boolean transitive closure (small graphs)."""
+    n = flat.shape[-1]
+    reach = flat + _EYE32(n)
+    for _ in range(_closure_rounds(n)):
+        reach = reach @ reach
+        np.minimum(reach, 1.0, out=reach)
+    return np.argmax(reach, axis=-1)
+
+
+def _closure_rounds(n: int) -> int:
+    return max(1, int(np.ceil(np.log2(max(n - 1, 1)))))
+
+
+_EYE: dict[int, np.ndarray] = {}
+
+
+def _EYE32(n: int) -> np.ndarray:  # noqa: N802
+    if n not in _EYE:
+        _EYE[n] = np.eye(n, dtype=np.float32)
+    return _EYE[n]
+
+
+def _labels_by_scipy(flat: np.ndarray) -> np.ndarray:
+    """Lowest member index per robot: one scipy call over the block-diagonal batch graph."""
+    b, n, _ = flat.shape
+    upper = flat & _upper_mask(n)
+    nz = np.flatnonzero(upper)
+    cols = (nz // (n * n)) * n + nz % n
+    indptr = np.zeros(b * n + 1, np.int64)
+    np.cumsum(upper.sum(axis=-1).ravel(), out=indptr[1:])
+    graph = csr_matrix((np.ones(len(nz), np.int8), cols, indptr), shape=(b * n, b * n))
+    ncomp, lab = _cc(graph, directed=True, connection="weak")
+    comp_min = np.full(ncomp, n, dtype=np.int64)
+    np.minimum.at(comp_min, lab, np.tile(np.arange(n), b))
+    return comp_min[lab].reshape(b, n)
+
+
+_UPPER: dict[int, np.ndarray] = {}
+
+
+def _upper_mask(n: int) -> np.ndarray:
+    if n not in _UPPER:
+        _UPPER[n] = np.triu(np.ones((n, n), bool), 1)
+    return _UPPER[n]
 
 
 def algebraic_connectivity(adj: np.ndarray, components: np.ndarray | None = None) -> np.ndarray:

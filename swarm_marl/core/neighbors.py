@@ -56,6 +56,9 @@ def gather_relative(values: np.ndarray, idx: np.ndarray, mask: np.ndarray) -> np
     Returns:
         ``(B, N, K, m)``.
     """
-    b = np.arange(values.shape[0])[:, None, None]
-    rel = values[b, idx] - values[:, :, None, :]
-    return rel * mask[..., None]
+    b, n, m = values.shape
+    flat_idx = idx + (np.arange(b) * n)[:, None, None]
+    rel = np.take(values.reshape(b * n, m), flat_idx, axis=0)
+    rel -= values[:, :, None, :]
+    rel *= mask[..., None]
+    return rel

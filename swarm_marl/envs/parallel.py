@@ -59,7 +59,10 @@ class SwarmParallelEnv(ParallelEnv):
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         self._max_cycles = p.max_cycles
-        self._action_space = spaces.Box(-1.0, 1.0, (p.dim,), np.float32)
+        lo, hi = self.scenario.action_bounds()
+        self._action_space = spaces.Box(lo, hi, (self.scenario.action_size,), np.float32)
+        self._act_low = lo.astype(np.float64)
+        self._act_high = hi.astype(np.float64)
         self._obs_space = self._build_observation_space()
         self._state_space = spaces.Box(-np.inf, np.inf, (2 * p.n_agents * p.dim,), np.float32)
         self._rng: np.random.Generator | None = None
@@ -212,7 +215,8 @@ class SwarmParallelEnv(ParallelEnv):
         if not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
         p = self.params
-        arr = np.zeros((p.n_agents, p.dim))
+        size = self.scenario.action_size
+        arr = np.zeros((p.n_agents, size))
         live = self._live_set()
         for agent, a in actions.items():
             i = self._index.get(agent)
@@ -222,8 +226,8 @@ class SwarmParallelEnv(ParallelEnv):
                 raise ValueError(f"action given for {agent!r}, which is done (terminated or "
                                  "truncated); send actions only for env.agents")
             v = np.asarray(a, dtype=np.float64)
-            if v.shape != (p.dim,):
-                raise ValueError(f"action for {agent!r} must have shape ({p.dim},), got {v.shape}")
+            if v.shape != (size,):
+                raise ValueError(f"action for {agent!r} must have shape ({size},), got {v.shape}")
             arr[i] = v
         if len(actions) != len(live):
             missing = [a for a in self.agents if a not in actions]
@@ -231,15 +235,15 @@ class SwarmParallelEnv(ParallelEnv):
         if not np.isfinite(arr).all():
             bad = [self.possible_agents[i] for i in np.nonzero(~np.isfinite(arr).all(axis=1))[0]]
             raise ValueError(f"actions must be finite; got NaN/inf for {bad}")
-        if np.abs(arr).max(initial=0.0) > 1.0:
+        if (arr < self._act_low).any() or (arr > self._act_high).any():
             if self.out_of_bounds == "error":
-                raise ValueError("actions must lie in [-1, 1] (out_of_bounds='error'); got max |a| "
-                                 f"= {np.abs(arr).max():.4g}")
+                raise ValueError("actions must lie inside the action space (motion part in "
+                                 "[-1, 1]; out_of_bounds='error')")
             if not self._warned_clip:
-                warnings.warn("actions outside [-1, 1] are clipped (out_of_bounds='clip')",
+                warnings.warn("actions outside the action space are clipped (out_of_bounds='clip')",
                               stacklevel=3)
                 self._warned_clip = True
-            np.clip(arr, -1.0, 1.0, out=arr)
+            np.clip(arr, self._act_low, self._act_high, out=arr)
         return arr
 
     def _live_set(self):

@@ -306,6 +306,7 @@ class Scenario:
                              f"{type(params).__name__}")
         self.params = params
         self.layout = ObservationLayout(self.observation_fields())
+        self._cohesion_scale = R.cohesion_scale(params.interaction, params.visibility_radius)
 
     # -- observation layout -------------------------------------------------------------
     def observation_fields(self) -> list[ObsField]:
@@ -390,9 +391,10 @@ class Scenario:
         """The common terms: cohesion, collision, connectivity, effort (each ``(B, N)``)."""
         p = self.params
         nd, nm = graph.nb_dist, graph.nb_mask
-        n_alive = state.alive.sum(axis=-1)
+        n_alive = p.n_agents if graph.alive_or_none is None else state.alive.sum(axis=-1)
         return {
-            "cohesion": R.cohesion_term(nd, nm, p.interaction, p.visibility_radius),
+            "cohesion": R.cohesion_term(nd, nm, p.interaction, p.visibility_radius,
+                                        self._cohesion_scale),
             "collision": R.collision_term(nd, nm, p.collision_distance),
             "connectivity": R.isolation_term(nm) + R.components_term(graph.components, n_alive,
                                                                       p.n_agents),
@@ -406,6 +408,27 @@ class Scenario:
     def extra_metrics(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
         """Scenario-specific swarm metrics ``{name: (B,)}``."""
         return {}
+
+    @property
+    def action_size(self) -> int:
+        """Length of one agent's action: ``dim`` motion components, then scenario extras
+        (e.g. a broadcast message), see :meth:`split_actions`."""
+        return self.params.dim
+
+    def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-component ``(low, high)`` of one agent's action (motion part is ``[-1, 1]``)."""
+        return (np.full(self.action_size, -1.0, np.float32), np.full(self.action_size, 1.0, np.float32))
+
+    def split_actions(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """``(motion (B, N, d), extra (B, N, action_size - d) or None)``."""
+        d = self.params.dim
+        if actions.shape[-1] == d:
+            return actions, None
+        return actions[..., :d], actions[..., d:]
+
+    def apply_extra_actions(self, state: SwarmState, extra: np.ndarray) -> SwarmState:
+        """Hook for the non-motion part of the actions (called after :meth:`advance`)."""
+        return state
 
     # -- composition ----------------------------------------------------------------------
     def perceive(self, state: SwarmState) -> LocalGraph:
@@ -426,9 +449,10 @@ class Scenario:
     def metrics(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
         """Swarm metrics ``{name: (B,)}``: cohesion radii, min distance, collisions, graph."""
         p = self.params
-        out = cohesion_metrics(state.pos, state.alive)
-        out["min_distance"] = min_pairwise_distance(graph.dist, state.alive)
-        out["collisions"] = collision_pairs(graph.dist, state.alive, p.collision_distance)
+        alive = graph.alive_or_none
+        out = cohesion_metrics(state.pos, alive)
+        out["min_distance"] = min_pairwise_distance(graph.dist, alive)
+        out["collisions"] = collision_pairs(graph.dist, alive, p.collision_distance)
         out["components"] = graph.components
         if p.compute_lambda2:
             out["lambda2"] = graph.lambda2
@@ -457,12 +481,16 @@ class Scenario:
 
         Args:
             state: current state (not modified).
-            actions: normalised actions ``(B, N, d)``, already checked finite by the adapter.
+            actions: actions ``(B, N, action_size)`` (motion part normalised to ``[-1, 1]``),
+                already checked finite and inside :meth:`action_bounds` by the adapter.
         """
-        vel, saturated = saturate(actions, self.params.saturation, self.params.max_speed)
+        motion, extra = self.split_actions(actions)
+        vel, saturated = saturate(motion, self.params.saturation, self.params.max_speed)
         vel = vel * state.alive[..., None]
         saturated &= state.alive
         new = self.advance(state, vel)
+        if extra is not None:
+            new = self.apply_extra_actions(new, extra)
         graph = self.perceive(new)
         terms = self.reward_terms(new, graph, vel)
         metrics = self.metrics(new, graph)

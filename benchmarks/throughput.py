@@ -1,0 +1,268 @@
+"""Throughput of swarm_marl against its peers, measured in one run on this machine.
+
+Prints a Markdown table of env-steps/s, agent-steps/s (agents × env-steps / wall second), the
+ratio to each peer at the same (B, N), and the peak memory of the timed section.
+
+Workloads (random actions from a pre-generated pool, warm-up excluded, median of repeats):
+
+* ``parallel``: the PettingZoo ``ParallelEnv`` (dicts, infos and all) at n = 3, 10, 30, 100, 1000;
+  against PettingZoo MPE ``simple_spread_v3`` (package ``mpe2``) at n = 3, 10, 30.
+* ``batched``: the batched core (``Scenario.step`` on B swarms: saturation, dynamics, the
+  proximity graph, observations packed to float32, every reward term, every metric; λ2 off
+  unless ``--lambda2``) at (B, N) = (32, 10), (256, 10), (256, 50), (2048, 10); against VMAS
+  ``flocking`` and ``navigation`` on CPU (torch) at the same (B, N), and against a bare all-pairs
+  numpy step (pairwise differences, Gaussian repulsion + linear attraction within r, sum,
+  saturation, Euler; no observations, rewards or metrics) — the floor for this kind of code.
+
+Peers are skipped when their package is not installed (``pip install vmas mpe2``).
+
+Usage::
+
+    python -m benchmarks.throughput [--quick] [--only parallel,batched] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+import tracemalloc
+
+import numpy as np
+
+PARALLEL_N = (3, 10, 30, 100, 1000)
+MPE_N = (3, 10, 30)
+BATCHED = ((32, 10), (256, 10), (256, 50), (2048, 10))
+
+
+def bench(step, agents_per_call: int, quick: bool, memory: bool = True) -> dict:
+    """Time ``step(k)``; return median/min/max agent-steps/s and the timed section's peak memory."""
+    rep_s = 0.2 if quick else 0.6
+    repeats = 3 if quick else 5
+    step(0)
+    t0 = time.perf_counter()
+    w = 0
+    while w < 2 or time.perf_counter() - t0 < rep_s:
+        step(w + 1)
+        w += 1
+    est = (time.perf_counter() - t0) / w
+    spr = max(2, int(math.ceil(rep_s / est)))
+    rates = []
+    k = 0
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for _ in range(spr):
+            step(k)
+            k += 1
+        rates.append(agents_per_call * spr / (time.perf_counter() - t))
+    peak = None
+    if memory:  # a separate short pass: tracemalloc slows every allocation, so never time it
+        tracemalloc.start()
+        for _ in range(3):
+            step(k)
+            k += 1
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    return {"agent_steps_per_s": statistics.median(rates), "min": min(rates), "max": max(rates),
+            "repeats": repeats, "steps_per_repeat": spr, "peak_mem_bytes": peak}
+
+
+# -- swarm_marl -----------------------------------------------------------------------------
+def run_parallel(quick: bool) -> list[dict]:
+    import swarm_marl
+
+    out = []
+    for n in PARALLEL_N:
+        env = swarm_marl.parallel_env("aggregation", n_agents=n, max_cycles=10**9)
+        env.reset(seed=0)
+        rng = np.random.default_rng(0)
+        pool = [dict(zip(env.agents, rng.uniform(-1, 1, (n, 2)).astype(np.float32)))
+                for _ in range(16)]
+        r = bench(lambda k, env=env, pool=pool: env.step(pool[k % 16]), n, quick)
+        r.update(system="swarm_marl ParallelEnv aggregation", n_agents=n, num_envs=1)
+        out.append(r)
+        print(f"  swarm_marl parallel n={n}: {r['agent_steps_per_s']:.4g}", file=sys.stderr)
+    return out
+
+
+def run_batched(quick: bool, lambda2: bool) -> list[dict]:
+    from swarm_marl.scenarios import make_scenario
+
+    out = []
+    for b, n in BATCHED:
+        sc = make_scenario("aggregation", n_agents=n, compute_lambda2=lambda2)
+        state, _, _ = sc.reset(np.random.default_rng(0), b)
+        pool = [np.random.default_rng(i).uniform(-1, 1, (b, n, 2)) for i in range(4)]
+        box = {"s": state}
+
+        def step(k, sc=sc, pool=pool, box=box):
+            res = sc.step(box["s"], pool[k % 4])
+            sc.layout.flatten(res.obs)
+            box["s"] = res.state
+
+        r = bench(step, b * n, quick)
+        r.update(system="swarm_marl batched core aggregation" + (" (+λ2)" if lambda2 else ""),
+                 n_agents=n, num_envs=b)
+        out.append(r)
+        print(f"  swarm_marl batched B={b} N={n}: {r['agent_steps_per_s']:.4g}", file=sys.stderr)
+    return out
+
+
+# -- peers ----------------------------------------------------------------------------------
+def run_mpe(quick: bool) -> list[dict]:
+    try:
+        from mpe2 import simple_spread_v3
+    except ImportError:
+        return []
+    out = []
+    for n in MPE_N:
+        env = simple_spread_v3.parallel_env(N=n, continuous_actions=True, max_cycles=10**9)
+        env.reset(seed=0)
+        space = env.action_space(env.agents[0])
+        rng = np.random.default_rng(0)
+        pool = [dict(zip(env.agents, rng.uniform(space.low, space.high, (n,) + space.shape)
+                         .astype(space.dtype))) for _ in range(16)]
+        r = bench(lambda k, env=env, pool=pool: env.step(pool[k % 16]), n, quick)
+        r.update(system="MPE simple_spread_v3 (parallel, continuous)", n_agents=n, num_envs=1)
+        out.append(r)
+        print(f"  mpe n={n}: {r['agent_steps_per_s']:.4g}", file=sys.stderr)
+    return out
+
+
+def run_vmas(quick: bool) -> list[dict]:
+    try:
+        import torch
+        import vmas
+    except ImportError:
+        return []
+    torch.set_num_threads(os.cpu_count() or 1)
+    out = []
+    for scen in ("flocking", "navigation"):
+        for b, n in BATCHED:
+            kw = {"n_agents": n}
+            if scen == "navigation" and n > 10:
+                s = round(math.sqrt(n / 10), 3)
+                kw.update(world_spawning_x=s, world_spawning_y=s)
+            torch.manual_seed(0)
+            env = vmas.make_env(scen, num_envs=b, device="cpu", continuous_actions=True, seed=0, **kw)
+            pool = [[env.get_random_action(a) for a in env.agents] for _ in range(4)]
+            r = bench(lambda k, env=env, pool=pool: env.step(pool[k % 4]), n * b, quick, memory=False)
+            r.update(system=f"VMAS {scen} (cpu)", n_agents=n, num_envs=b)
+            out.append(r)
+            print(f"  vmas {scen} B={b} N={n}: {r['agent_steps_per_s']:.4g}", file=sys.stderr)
+    return out
+
+
+def floor_step_factory(b: int, n: int):
+    """The bare all-pairs numpy step (float64), in place, with preallocated buffers."""
+    r2, k_rep, sig2, k_att, u_max, dt = 3.0**2, 2.0, 1.0, 0.5, 1.0, 0.05
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-3, 3, (b, n, 2))
+    acts = rng.uniform(-1, 1, (4, b, n, 2))
+    dx = np.empty((b, n, n))
+    dy = np.empty_like(dx)
+    d2 = np.empty_like(dx)
+    w = np.empty_like(dx)
+    m = np.empty((b, n, n), bool)
+    u = np.empty((b, n, 2))
+    nrm = np.empty((b, n))
+
+    def step(k):
+        px, py = x[..., 0], x[..., 1]
+        np.subtract(px[:, :, None], px[:, None, :], out=dx)
+        np.subtract(py[:, :, None], py[:, None, :], out=dy)
+        np.multiply(dx, dx, out=d2)
+        np.multiply(dy, dy, out=w)
+        d2 += w
+        np.less_equal(d2, r2, out=m)
+        np.multiply(d2, -1.0 / sig2, out=w)
+        np.maximum(w, -60.0, out=w)
+        np.exp(w, out=w)
+        w *= k_rep
+        w -= k_att
+        w *= m
+        u[...] = acts[k % 4]
+        u[..., 0] += np.einsum("bij,bij->bi", w, dx)
+        u[..., 1] += np.einsum("bij,bij->bi", w, dy)
+        np.einsum("bik,bik->bi", u, u, out=nrm)
+        np.sqrt(nrm, out=nrm)
+        np.maximum(nrm, 1e-12, out=nrm)
+        np.minimum(1.0, u_max / nrm, out=nrm)
+        u *= nrm[..., None]
+        x[...] += dt * u
+
+    return step
+
+
+def run_floor(quick: bool) -> list[dict]:
+    out = []
+    for b, n in BATCHED:
+        r = bench(floor_step_factory(b, n), b * n, quick)
+        r.update(system="numpy floor all-pairs (float64)", n_agents=n, num_envs=b)
+        out.append(r)
+        print(f"  floor B={b} N={n}: {r['agent_steps_per_s']:.4g}", file=sys.stderr)
+    return out
+
+
+# -- report ---------------------------------------------------------------------------------
+def fmt_rate(v: float) -> str:
+    for unit, s in ((1e6, "M"), (1e3, "k")):
+        if v >= unit:
+            return f"{v / unit:.3g} {s}"
+    return f"{v:.3g}"
+
+
+def table(results: list[dict]) -> str:
+    peers = [r for r in results if not r["system"].startswith("swarm_marl")]
+    rows = ["| system | agents n | envs B | env-steps/s | agent-steps/s (median) | min – max "
+            "| peak mem (timed) | ratio to peers at same (B, n) |",
+            "|---|---:|---:|---:|---:|---|---:|---|"]
+    for r in results:
+        rate = r["agent_steps_per_s"]
+        env_steps = rate / r["n_agents"] / r["num_envs"]
+        ratios = ""
+        if r["system"].startswith("swarm_marl"):
+            same = [p for p in peers if p["n_agents"] == r["n_agents"] and p["num_envs"] == r["num_envs"]]
+            ratios = "; ".join(f"{rate / p['agent_steps_per_s']:.2f}× {p['system'].split(' (')[0]}"
+                               for p in same)
+        mem = r.get("peak_mem_bytes")
+        mem_s = f"{mem / 2**20:.1f} MiB" if mem else "n/a"
+        rows.append(f"| {r['system']} | {r['n_agents']} | {r['num_envs']} | {fmt_rate(env_steps)} | "
+                    f"{fmt_rate(rate)} | {fmt_rate(r['min'])} – {fmt_rate(r['max'])} | {mem_s} | {ratios} |")
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="shorter repeats")
+    ap.add_argument("--only", default="parallel,batched", help="comma list: parallel, batched")
+    ap.add_argument("--lambda2", action="store_true", help="also time the batched core with λ2")
+    ap.add_argument("--json", default=None, help="write the raw results here")
+    args = ap.parse_args(argv)
+    parts = set(args.only.split(","))
+    results: list[dict] = []
+    if "parallel" in parts:
+        results += run_parallel(args.quick) + run_mpe(args.quick)
+    if "batched" in parts:
+        results += run_batched(args.quick, False)
+        if args.lambda2:
+            results += run_batched(args.quick, True)
+        results += run_vmas(args.quick) + run_floor(args.quick)
+    info = {"python": platform.python_version(), "machine": platform.machine(),
+            "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+            "numpy": np.__version__, "argv": sys.argv[1:] if argv is None else argv}
+    print(f"machine: {info['cpus']} CPUs, {info['processor']}, Python {info['python']}, numpy {info['numpy']}")
+    print(table(results))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"info": info, "results": results}, f, indent=1)
+    return {"info": info, "results": results}
+
+
+if __name__ == "__main__":
+    main()
