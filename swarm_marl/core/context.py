@@ -26,6 +26,8 @@ class LocalGraph:
         alive: alive mask ``(B, N)``.
         radius: visibility radius r.
         k: neighbour slots K.
+        visible: optional ``(B, N, N)`` sensing restriction (e.g. a field of view); the
+            proximity graph ``adj`` and its metrics stay the true, symmetric ones.
 
     Attributes:
         dist: pairwise distances ``(B, N, N)``.
@@ -34,7 +36,8 @@ class LocalGraph:
             :func:`swarm_marl.core.neighbors.select_neighbors`).
     """
 
-    def __init__(self, pos: np.ndarray, alive: np.ndarray, radius: float, k: int) -> None:
+    def __init__(self, pos: np.ndarray, alive: np.ndarray, radius: float, k: int,
+                 visible: np.ndarray | None = None) -> None:
         self.pos = pos
         self.alive = alive
         #: ``None`` when every robot is alive (lets kernels skip the masking)
@@ -42,12 +45,14 @@ class LocalGraph:
         self.radius = radius
         self.dist = pairwise_distances(pos)
         self.adj = proximity_adjacency(self.dist, radius, self.alive_or_none)
-        self.nb_idx, self.nb_mask, self.nb_dist = select_neighbors(self.dist, self.adj, k)
+        #: what each robot senses: ``adj`` restricted by an optional field of view (not symmetric)
+        self.sensed = self.adj if visible is None else self.adj & visible
+        self.nb_idx, self.nb_mask, self.nb_dist = select_neighbors(self.dist, self.sensed, k)
 
     @cached_property
     def degree(self) -> np.ndarray:
-        """Number of robots within r of each robot ``(B, N)`` (all of them, not only the K slots)."""
-        return self.adj.sum(axis=-1)
+        """Number of robots each robot senses ``(B, N)`` (all of them, not only the K slots)."""
+        return self.sensed.sum(axis=-1)
 
     @cached_property
     def _components(self) -> tuple[np.ndarray, np.ndarray]:

@@ -151,7 +151,7 @@ class SwarmParallelEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called after the episode ended; call reset() first")
         act = self._actions_to_array(actions)
-        res = self.scenario.step(state, act[None])
+        res = self.scenario.step(state, act[None], self.np_random)
         self._state, self._graph = res.state, res.graph
         agents = self.agents
         idx = [self._index[a] for a in agents]

@@ -36,7 +36,9 @@ import numpy as np
 
 from swarm_marl.core import rewards as R
 from swarm_marl.core._validate import check_choice, check_int, check_real
+from swarm_marl.core import faults as F
 from swarm_marl.core.context import LocalGraph
+from swarm_marl.core.faults import make_fault_model
 from swarm_marl.core.graphs import connected_components, proximity_adjacency
 from swarm_marl.core.geometry import pairwise_distances
 from swarm_marl.core.interactions import Interaction, make_interaction
@@ -85,6 +87,8 @@ class ScenarioParams:
             (up to ``max_init_tries`` times, then a clear error).
         max_init_tries: resampling budget for ``connected_start`` (>= 1).
         compute_lambda2: report λ2 in the metrics (a dense eigen-decomposition per step).
+        faults: robot failures, sensing and actuation noise: a
+            :class:`~swarm_marl.core.faults.FaultModel`, a dict of its fields, or ``None``.
     """
 
     n_agents: int = 10
@@ -102,6 +106,7 @@ class ScenarioParams:
     connected_start: bool = True
     max_init_tries: int = 100
     compute_lambda2: bool = True
+    faults: Any = None
 
     #: reward terms of the scenario and their default weights
     DEFAULT_REWARD_WEIGHTS: ClassVar[dict[str, float]] = {
@@ -132,6 +137,9 @@ class ScenarioParams:
         s("max_init_tries", check_int("max_init_tries", self.max_init_tries, low=1))
         if not isinstance(self.compute_lambda2, (bool, np.bool_)):
             raise ValueError(f"compute_lambda2 must be a bool, got {self.compute_lambda2!r}")
+        s("faults", make_fault_model(self.faults))
+        if self.faults is not None:
+            self.faults.check_n(n)
         weights = dict(self.DEFAULT_REWARD_WEIGHTS)
         if self.reward_weights is not None:
             if not isinstance(self.reward_weights, Mapping):
@@ -353,8 +361,15 @@ class Scenario:
         else:
             pos = self.sample_positions(rng, batch)
         zeros = np.zeros((batch, n, d))
+        extras = self.initial_extras(rng, batch, pos)
+        fm = p.faults
+        if fm is not None and fm.active:
+            heading = np.zeros((batch, n, d))
+            heading[..., 0] = 1.0
+            extras["heading"] = heading
+            extras["drift_vel"] = np.zeros((batch, n, d))
         return SwarmState(pos=pos.copy(), vel=zeros, alive=np.ones((batch, n), bool),
-                          t=np.zeros(batch, np.int64), extras=self.initial_extras(rng, batch, pos))
+                          t=np.zeros(batch, np.int64), extras=extras)
 
     def sample_positions(self, rng: np.random.Generator, batch: int) -> np.ndarray:
         """Uniform positions in the starting box, resampling disconnected swarms (vectorized)."""
@@ -434,14 +449,29 @@ class Scenario:
     def perceive(self, state: SwarmState) -> LocalGraph:
         """Build the step's :class:`LocalGraph` (computed once, shared by everything after)."""
         p = self.params
-        return LocalGraph(state.pos, state.alive, p.visibility_radius, p.max_neighbors)
+        visible = None
+        if p.faults is not None and p.faults.limited_fov:
+            visible = F.field_of_view_mask(state.pos, state.extras["heading"], p.faults.field_of_view)
+        return LocalGraph(state.pos, state.alive, p.visibility_radius, p.max_neighbors, visible)
 
-    def observe(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
-        """All observation fields ``{name: (B, N, *shape)}`` (float64; packed by the layout)."""
+    def observe(self, state: SwarmState, graph: LocalGraph,
+                rng: np.random.Generator | None = None) -> dict[str, np.ndarray]:
+        """All observation fields ``{name: (B, N, *shape)}`` (float64; packed by the layout).
+
+        With sensing noise in ``params.faults`` the relative positions are perturbed with ``rng``.
+        """
+        p = self.params
+        rel = gather_relative(np.concatenate([state.pos, state.vel], axis=-1), graph.nb_idx,
+                              graph.nb_mask)
+        d = p.dim
+        rel_pos = rel[..., :d]
+        if p.faults is not None and p.faults.sensing:
+            rel_pos = F.perturb_relative(p.faults, rel_pos, graph.nb_mask, p.visibility_radius,
+                                         _need_rng(rng))
         obs = {"velocity": state.vel,
                "neighbor_count": graph.degree[..., None].astype(float),
-               "neighbor_rel_pos": gather_relative(state.pos, graph.nb_idx, graph.nb_mask),
-               "neighbor_rel_vel": gather_relative(state.vel, graph.nb_idx, graph.nb_mask),
+               "neighbor_rel_pos": rel_pos,
+               "neighbor_rel_vel": rel[..., d:],
                "neighbor_mask": graph.nb_mask.astype(float)}
         obs.update(self.observe_extra(state, graph))
         return obs
@@ -474,27 +504,71 @@ class Scenario:
         """Initial state, its graph and its observation fields."""
         state = self.initial_state(rng, batch, options)
         graph = self.perceive(state)
-        return state, graph, self.observe(state, graph)
+        return state, graph, self.observe(state, graph, rng)
 
-    def step(self, state: SwarmState, actions: np.ndarray) -> StepResult:
-        """One synchronous step of all swarms: a pure function of ``(state, actions)``.
+    def step(self, state: SwarmState, actions: np.ndarray,
+             rng: np.random.Generator | None = None) -> StepResult:
+        """One synchronous step of all swarms: a pure function of ``(state, actions, rng)``.
 
         Args:
             state: current state (not modified).
             actions: actions ``(B, N, action_size)`` (motion part normalised to ``[-1, 1]``),
                 already checked finite and inside :meth:`action_bounds` by the adapter.
+            rng: generator for stochastic fault options (failures, noise); unused otherwise.
         """
+        p = self.params
         motion, extra = self.split_actions(actions)
-        vel, saturated = saturate(motion, self.params.saturation, self.params.max_speed)
-        vel = vel * state.alive[..., None]
-        saturated &= state.alive
+        vel, saturated = saturate(motion, p.saturation, p.max_speed)
+        fm = p.faults
+        alive = state.alive
+        if fm is not None and fm.active:
+            if fm.stochastic:
+                rng = _need_rng(rng)
+            if fm.failures:
+                alive = F.sample_failures(fm, alive, state.t, rng)
+                if alive is not state.alive:
+                    state = dataclasses.replace(state, alive=alive,
+                                                extras=self._on_failures(state, alive, rng))
+            if fm.actuation:
+                vel = F.apply_actuation(fm, vel, p.max_speed, p.saturation, rng)
+        vel = vel * alive[..., None]
+        saturated &= alive
+        if fm is not None and fm.active and fm.failure_mode == "drift":
+            vel = vel + state.extras["drift_vel"] * ~alive[..., None]
         new = self.advance(state, vel)
         if extra is not None:
             new = self.apply_extra_actions(new, extra)
+        if fm is not None and fm.active:
+            speed = np.sqrt(np.einsum("...k,...k->...", vel, vel))
+            moving = (speed > 0)[..., None]
+            heading = np.where(moving, vel / np.where(moving, speed[..., None], 1.0),
+                               new.extras["heading"])
+            new = dataclasses.replace(new, extras={**new.extras, "heading": heading})
         graph = self.perceive(new)
         terms = self.reward_terms(new, graph, vel)
         metrics = self.metrics(new, graph)
         metrics["saturation_fraction"] = saturated.sum(axis=-1) / np.maximum(new.alive.sum(axis=-1), 1)
-        return StepResult(state=new, obs=self.observe(new, graph), reward=self.weighted_reward(terms),
-                          terms=terms, terminated=self.terminations(new, graph), metrics=metrics,
+        return StepResult(state=new, obs=self.observe(new, graph, rng),
+                          reward=self.weighted_reward(terms), terms=terms,
+                          terminated=self.terminations(new, graph), metrics=metrics,
                           saturated=saturated, graph=graph)
+
+    def _on_failures(self, state: SwarmState, alive: np.ndarray,
+                     rng: np.random.Generator | None) -> dict[str, np.ndarray]:
+        """Extras after failures: newly failed drifting robots get a random constant velocity."""
+        fm = self.params.faults
+        extras = dict(state.extras)
+        if fm.failure_mode == "drift":
+            new_fail = state.alive & ~alive
+            direction = _need_rng(rng).normal(size=state.pos.shape)
+            direction /= np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-300)
+            drift = direction * fm.drift_speed * self.params.max_speed
+            extras["drift_vel"] = np.where(new_fail[..., None], drift, state.extras["drift_vel"])
+        return extras
+
+
+def _need_rng(rng: np.random.Generator | None) -> np.random.Generator:
+    if rng is None:
+        raise ValueError("this scenario's fault model is stochastic: pass rng= to Scenario.step "
+                         "(the environments pass their own seeded generator)")
+    return rng
