@@ -71,4 +71,4 @@ class LocalGraph:
     @cached_property
     def lambda2(self) -> np.ndarray:
         """Algebraic connectivity λ2 of the proximity graph ``(B,)`` (0 when disconnected)."""
-        return algebraic_connectivity(self.adj, self.components)
+        return algebraic_connectivity(self.adj, self.components, self.alive_or_none)

@@ -83,6 +83,9 @@ def connected_components(adj: np.ndarray, alive: np.ndarray | None = None) -> tu
     n = adj.shape[-1]
     flat = adj.reshape(-1, n, n)
     b = flat.shape[0]
+    if alive is not None:
+        am = np.broadcast_to(alive, adj.shape[:-1]).reshape(b, n)
+        flat = flat & am[:, :, None] & am[:, None, :]
     if n <= DENSE_CLOSURE_MAX_N:
         labels = _labels_by_closure(flat)
     else:
@@ -143,40 +146,51 @@ def _upper_mask(n: int) -> np.ndarray:
     return _UPPER[n]
 
 
-def algebraic_connectivity(adj: np.ndarray, components: np.ndarray | None = None) -> np.ndarray:
-    """Algebraic connectivity λ2(L), the second-smallest Laplacian eigenvalue, shape ``(...)``.
+def algebraic_connectivity(adj: np.ndarray, components: np.ndarray | None = None,
+                           alive: np.ndarray | None = None) -> np.ndarray:
+    """Algebraic connectivity λ2(L) of the graph of alive robots, shape ``(...)``.
 
     λ2 > 0 iff the graph is connected. Disconnected graphs (``components > 1``) get exactly 0;
-    a single robot gets 0. Small graphs use a batched dense ``eigvalsh``; graphs with more than
-    ``DENSE_EIG_MAX_N`` robots use scipy's sparse shift-invert Lanczos.
+    fewer than two alive robots give 0. Dead robots (``alive`` False) are removed from the graph
+    (not kept as isolated nodes). Small graphs use a batched dense ``eigvalsh``; graphs with more
+    than ``DENSE_EIG_MAX_N`` robots use scipy's sparse shift-invert Lanczos.
 
     Args:
         adj: adjacency ``(..., N, N)`` (boolean or weighted, symmetric).
-        components: optional precomputed component counts ``(...)``.
+        components: optional precomputed component counts ``(...)`` (of the alive robots).
+        alive: optional ``(..., N)`` mask.
     """
     n = adj.shape[-1]
     batch_shape = adj.shape[:-2]
+    if alive is not None:
+        am = np.broadcast_to(alive, adj.shape[:-1])
+        adj = np.where(am[..., :, None] & am[..., None, :], adj, 0)
+        n_dead = (~am).sum(axis=-1)
+    else:
+        n_dead = np.zeros(batch_shape, np.int64)
     if n < 2:
         return np.zeros(batch_shape)
     if components is None:
-        components, _ = connected_components(adj != 0)
-    connected = np.asarray(components) == 1
+        components, _ = connected_components(adj != 0, alive)
+    connected = (np.asarray(components) == 1) & (n - n_dead >= 2)
     out = np.zeros(batch_shape)
     if not connected.any():
         return out
     sub = adj[connected]
+    dead = np.asarray(n_dead)[connected]
     if n <= DENSE_EIG_MAX_N:
         vals = np.linalg.eigvalsh(laplacian(sub))
-        out[connected] = np.maximum(vals[..., 1], 0.0)
+        # dead robots are isolated nodes: skip their zero eigenvalues
+        out[connected] = np.maximum(np.take_along_axis(vals, (dead + 1)[..., None], axis=-1)[..., 0], 0.0)
         return out
     from scipy.sparse import csr_matrix, diags
     from scipy.sparse.linalg import eigsh
 
     res = []
-    for a in sub:  # large swarms come one at a time; this is not a per-step hot path
+    for a, nd in zip(sub, dead):  # large swarms come one at a time; not a per-step hot path
         a = csr_matrix(a.astype(float))
         lap = diags(np.asarray(a.sum(axis=1)).ravel()) - a
-        vals = eigsh(lap.tocsc(), k=2, sigma=-1e-3, which="LM", return_eigenvectors=False)
-        res.append(max(float(np.sort(vals)[1]), 0.0))
+        vals = eigsh(lap.tocsc(), k=int(nd) + 2, sigma=-1e-3, which="LM", return_eigenvectors=False)
+        res.append(max(float(np.sort(vals)[int(nd) + 1]), 0.0))
     out[connected] = res
     return out

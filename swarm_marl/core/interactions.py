@@ -166,5 +166,7 @@ def interaction_forces(interaction: Interaction, pos: np.ndarray, dist: np.ndarr
     Returns:
         ``u`` of shape ``(..., N, d)``.
     """
-    coef = interaction.coefficient(dist) * weights
+    # a coincident partner contributes g(0) = 0 exactly (its huge inverse-square coefficient
+    # would otherwise leave a rounding residue in the matrix form)
+    coef = np.where(dist > 0, interaction.coefficient(dist) * weights, 0.0)
     return coef @ pos - coef.sum(axis=-1)[..., None] * pos

@@ -29,14 +29,8 @@ def select_neighbors(dist: np.ndarray, adj: np.ndarray, k: int) -> tuple[np.ndar
     if k == 0:
         return np.zeros(shape, np.int64), np.zeros(shape, bool), np.zeros(shape)
     masked = np.where(adj, dist, np.inf)
-    if k < n - 1:
-        part = np.argpartition(masked, k - 1, axis=-1)[..., :k]
-        pd = np.take_along_axis(masked, part, axis=-1)
-        # sort the k candidates by (distance, index) for a deterministic order
-        order = np.lexsort((part, pd), axis=-1)
-        idx = np.take_along_axis(part, order, axis=-1)
-    else:
-        idx = np.argsort(masked, axis=-1, kind="stable")[..., :k]
+    # a stable full sort: ties (equal distances) keep the lower index first, for every k
+    idx = np.argsort(masked, axis=-1, kind="stable")[..., :k]
     nd = np.take_along_axis(masked, idx, axis=-1)
     mask = np.isfinite(nd)
     own = np.broadcast_to(np.arange(n)[:, None], shape)

@@ -161,10 +161,9 @@ class ObstacleSet:
         if not parts_p:
             shape = pos.shape[:-1] + (0,)
             return np.zeros(shape + (pos.shape[-1],)), np.zeros(shape)
-        full = np.broadcast_shapes(*[q.shape for q in parts_d])
-        return (np.concatenate([np.broadcast_to(q, full[:-1] + q.shape[-2:])
-                                for q in parts_p], axis=-2),
-                np.concatenate([np.broadcast_to(q, full[:-1] + q.shape[-1:]) for q in parts_d], axis=-1))
+        lead = np.broadcast_shapes(*[q.shape[:-1] for q in parts_d])
+        return (np.concatenate([np.broadcast_to(q, lead + q.shape[-2:]) for q in parts_p], axis=-2),
+                np.concatenate([np.broadcast_to(q, lead + q.shape[-1:]) for q in parts_d], axis=-1))
 
 
 def closest_obstacle(obstacles: ObstacleSet, pos: np.ndarray):

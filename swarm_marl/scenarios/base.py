@@ -166,7 +166,14 @@ class ScenarioParams:
         return 0.5 * (n * ball / m) ** (1.0 / d)
 
     def replace(self, **changes: Any) -> "ScenarioParams":
-        """A copy with some fields changed (validated again)."""
+        """A copy with some fields changed (validated again).
+
+        A ``max_neighbors`` that was the default ``min(n - 1, MAX_NEIGHBORS_CAP)`` is worked out
+        again when ``n_agents`` changes (unless ``max_neighbors`` is given too).
+        """
+        if ("n_agents" in changes and "max_neighbors" not in changes
+                and self.max_neighbors == min(self.n_agents - 1, MAX_NEIGHBORS_CAP)):
+            changes = dict(changes, max_neighbors=None)
         return dataclasses.replace(self, **changes)
 
     @classmethod
