@@ -87,11 +87,12 @@ def wall_query(pos: np.ndarray, starts: np.ndarray, ends: np.ndarray, half_width
     return on_seg + unit * hw[..., None], d - hw
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ObstacleSet:
     """A field of static obstacles (discs, boxes, walls), optionally one layout per swarm.
 
     Arrays may carry a leading batch axis ``B`` (one layout per swarm) or none (shared).
+    Equality is identity (the fields are arrays).
 
     Args:
         disc_centers, disc_radii: discs, ``(M, d)`` and ``(M,)`` (radii > 0).

@@ -1,0 +1,9 @@
+"""``obstacles`` v0 as a PettingZoo-style module: ``env()``, ``parallel_env()``, ``raw_env()``.
+
+See :mod:`swarm_marl.scenarios.obstacles` for the full description.
+"""
+
+from swarm_marl.envs._versioned import versioned
+
+globals().update(versioned("obstacles"))
+__all__ = ["env", "parallel_env", "raw_env"]

@@ -1,0 +1,9 @@
+"""``path_following`` v0 as a PettingZoo-style module: ``env()``, ``parallel_env()``, ``raw_env()``.
+
+See :mod:`swarm_marl.scenarios.path_following` for the full description.
+"""
+
+from swarm_marl.envs._versioned import versioned
+
+globals().update(versioned("path_following"))
+__all__ = ["env", "parallel_env", "raw_env"]

@@ -1,0 +1,570 @@
+"""Aggregation and migration to a goal through an obstacle field (thesis Secs. 4.1.4, 4.2).
+
+Spec sections: §5.4, §6, §8 (S4), §10.6, §11.4.
+
+Description
+-----------
+``n_agents`` kinematic robots (ẋ_i = u_i) start in a box around ``start_center`` and must
+migrate as a cohesive swarm to a goal region (a ball of radius ``goal_radius`` around
+``goal``) through a field of static disc and wall obstacles. Each robot senses the obstacle
+boundary only within its obstacle-sensing range r_o = ``obstacle_range`` (<= r): it observes
+the closest sensed boundary point v_i, the "virtual robot" of thesis Sec. 4.2 (spec §6,
+§11.4). Obstacles farther than r_o from a robot are invisible to it (spec §10.6). The analytic
+baselines use the saturated law with one repulsive virtual robot per robot (spec §6) plus a
+goal attraction; learners get the same observations.
+
+By default every swarm gets its own seeded random layout of ``n_discs`` discs and
+``n_walls`` walls, placed in a corridor between the start box and the goal region and never
+overlapping either (with a gap of ``max(safety_margin, collision_distance)``). A route to the
+goal is likely but not guaranteed (walls are short and the corridor is wider than the start
+box). With the defaults (n = 10: start box half-side s ≈ 2.9, goal 12.7 away) a simple
+reference law (local aggregation + smooth-cut-off virtual-robot repulsion + 0.6·goal
+direction, saturated at k) reached the goal in 97 of 100 random layouts, after a median of
+about 400 steps (20 s; n = 30: 92 of 100, about 550 steps) within ``max_cycles`` = 800.
+Pass ``obstacles`` (an :class:`~swarm_marl.core.ObstacleSet` or a dict of its fields) for a
+fixed layout shared by all swarms.
+
+Action space
+------------
+``Box(-1, 1, (dim,), float32)`` per agent: a velocity command scaled by ``max_speed`` and then
+saturated by ``saturation`` (``norm``: ||v|| <= k; ``box``: per axis; ``smooth``: Eq. 4.1.1).
+
+Observation space
+-----------------
+A flat ``Box`` (float32, finite bounds) with this layout (K = ``max_neighbors``, d = ``dim``,
+r_o = ``obstacle_range``, D = ``goal_distance_clip``; ``env.observation_layout`` gives the
+slices), or the dict form with ``obs_mode="dict"``:
+
+======================  ==========  =================  =============================================
+field                   shape       bounds             meaning
+======================  ==========  =================  =============================================
+``velocity``            (d,)        [-k, k]            own velocity applied in the last step
+``obstacle_rel_pos``    (d,)        [-r_o, r_o]        v_i - x_i: closest obstacle boundary point,
+                                                       relative, if within r_o; else 0
+``obstacle_mask``       (1,)        [0, 1]             1 when an obstacle boundary is within r_o
+``goal_direction``      (d,)        [-1, 1]            unit vector from the robot to the goal
+                                                       centre (0 exactly at the centre)
+``goal_distance``       (1,)        [0, D]             distance to the goal centre, clipped at D
+``neighbor_count``      (1,)        [0, n-1]           number of robots within r
+``neighbor_rel_pos``    (K, d)      [-r, r]            x_j - x_i of the K nearest visible robots
+``neighbor_rel_vel``    (K, d)      [-2k, 2k]          v_j - v_i for the same slots
+``neighbor_mask``       (K,)        [0, 1]             1 for a filled slot, 0 for an empty one
+======================  ==========  =================  =============================================
+
+"Within r_o" means signed distance to the boundary <= r_o (non-strict, as for the proximity
+graph); a robot inside an obstacle (signed distance < 0) also senses it. Robots are points for
+obstacle contact (the signed distance is measured from the robot's position).
+
+Rewards
+-------
+Per robot, ``Σ_term reward_weights[term] · term`` with (defaults in brackets):
+
+* ``cohesion`` [1.0], ``collision`` [1.0], ``connectivity`` [1.0], ``effort`` [0.05]: as in
+  ``aggregation``.
+* ``clearance`` [1.0]: with σ the signed distance to the closest obstacle and m =
+  ``safety_margin``: ``-contact_penalty`` (default -10) on contact (σ <= 0),
+  ``-((m - σ)/m)²`` inside the margin (0 < σ < m; grows from 0 to -1 towards contact), else 0.
+* ``progress`` [1.0]: the decrease of the robot's own distance to the goal centre over the
+  step, divided by ``max_speed·dt`` (in [-1, 1] for the ``norm`` and ``smooth`` models).
+
+Swarm metrics (``infos[agent]["metrics"]``) add to the common ones: ``min_clearance`` (min
+signed distance over alive robots, capped at D, which is also its value with no obstacle),
+``contacts`` (robots with signed distance <= 0), ``goal_reached`` (fraction of alive robots in
+the goal region), ``goal_distance`` (barycenter to goal centre) and ``time_to_goal`` (steps
+until the barycenter first entered the goal region, -1 while it has not).
+
+Starting state
+--------------
+The ``aggregation`` start (uniform in ``[-s, s]^d``, resampled until the proximity graph is
+connected), shifted to ``start_center``; with a fixed ``obstacles`` layout, swarms with a robot
+inside or on an obstacle are resampled. Zero velocities. ``reset(options={"initial_positions":
+array(n, d)})`` fixes the start (not checked against obstacles).
+
+Episode end
+-----------
+No termination; truncation after ``max_cycles`` steps (default 800 = 40 s).
+
+Arguments
+---------
+All :class:`~swarm_marl.scenarios.base.ScenarioParams` fields (as in ``aggregation``, but
+``max_cycles`` defaults to 800), plus
+
+* ``obstacles=None``: fixed layout (ObstacleSet or dict of its fields, no batch axis), or
+  ``None`` for a seeded random layout per swarm;
+* ``n_discs=4``, ``n_walls=1``, ``disc_radius_range=(0.3, 0.8)``,
+  ``wall_length_range=(1.0, 2.0)``, ``wall_half_width=0.1``, ``field_half_width=None``
+  (lateral half-width of the random field; default ``s + 4``): the random layout;
+* ``start_center=None`` (origin), ``goal=None`` (default ``start_center + (2s + goal_radius +
+  5)·e_x``, so the goal is clear of the start box for any n), ``goal_radius=2.0``;
+* ``obstacle_range=1.0`` (r_o, 0 < r_o <= visibility_radius), ``safety_margin=0.3``
+  (0 <= m <= r_o), ``contact_penalty=10.0``;
+* ``goal_distance_clip=None`` (D; default ``2(||goal - start_center|| + s·sqrt(d))``).
+
+Version history
+---------------
+* v0: initial release.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from swarm_marl.core._validate import check_array, check_int, check_real
+from swarm_marl.core.context import LocalGraph
+from swarm_marl.core.geometry import barycenter
+from swarm_marl.core.obstacles import ObstacleSet, box_query, disc_query, wall_query
+from swarm_marl.scenarios.base import ObsField, Scenario, ScenarioParams, SwarmState
+from swarm_marl.scenarios.registry import register
+
+__all__ = [
+    "ObstaclesParams",
+    "Obstacles",
+    "clearance_term",
+    "closest_boundary",
+    "random_obstacle_field",
+    "resolve_obstacle_set",
+    "sense_obstacles",
+]
+
+#: keys of the per-swarm obstacle arrays in ``SwarmState.extras`` (leading axis B)
+OBSTACLE_EXTRAS = {
+    "disc_centers": "obstacle_disc_centers",
+    "disc_radii": "obstacle_disc_radii",
+    "box_lows": "obstacle_box_lows",
+    "box_highs": "obstacle_box_highs",
+    "wall_starts": "obstacle_wall_starts",
+    "wall_ends": "obstacle_wall_ends",
+    "wall_half_widths": "obstacle_wall_half_widths",
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# pure helpers shared with other obstacle-aware scenarios
+# ---------------------------------------------------------------------------------------------
+def closest_boundary(obstacles: ObstacleSet, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closest boundary point ``(..., N, d)`` and its signed distance ``(..., N)`` per robot.
+
+    Same result as :func:`swarm_marl.core.obstacles.closest_obstacle` (ties go to discs, then
+    boxes, then walls), computed per obstacle kind so that layouts mixing kinds with
+    different counts broadcast (``ObstacleSet.query`` concatenates them and currently fails
+    there). ``+inf`` distance and a zero point with no obstacle.
+    """
+    o = obstacles
+    kinds = []
+    if o.disc_radii.shape[-1]:
+        kinds.append(lambda: disc_query(pos, o.disc_centers, o.disc_radii))
+    if o.box_lows.shape[-2]:
+        kinds.append(lambda: box_query(pos, o.box_lows, o.box_highs))
+    if o.wall_half_widths.shape[-1]:
+        kinds.append(lambda: wall_query(pos, o.wall_starts, o.wall_ends, o.wall_half_widths))
+    best_pt, best_sd = None, None
+    for query in kinds:
+        pts, sd = query()
+        idx = np.argmin(sd, axis=-1)
+        sdk = np.take_along_axis(sd, idx[..., None], axis=-1)[..., 0]
+        ptk = np.take_along_axis(pts, idx[..., None, None], axis=-2)[..., 0, :]
+        if best_sd is None:
+            best_pt, best_sd = ptk, sdk
+        else:
+            better = sdk < best_sd
+            best_sd = np.where(better, sdk, best_sd)
+            best_pt = np.where(better[..., None], ptk, best_pt)
+    if best_sd is None:
+        return np.zeros(pos.shape), np.full(pos.shape[:-1], np.inf)
+    return best_pt, best_sd
+
+
+def sense_obstacles(obstacles: ObstacleSet, pos: np.ndarray, obstacle_range: float):
+    """The single virtual robot of each robot (thesis Sec. 4.2; spec §6).
+
+    Args:
+        obstacles: the obstacle field (shared or with leading batch axes matching ``pos``).
+        pos: robot positions ``(..., N, d)``.
+        obstacle_range: sensing range r_o.
+
+    Returns:
+        ``(rel, sensed, signed_distance)``: ``v_i - x_i`` ``(..., N, d)`` for the closest
+        boundary point v_i when its signed distance is <= r_o (else 0; clipped to
+        ``[-r_o, r_o]``, which only matters deep inside an obstacle), the boolean
+        ``(..., N)`` "sensed" mask, and the signed distance to the closest obstacle
+        ``(..., N)`` (``+inf`` with no obstacle).
+    """
+    point, sd = closest_boundary(obstacles, pos)
+    sensed = sd <= obstacle_range
+    rel = np.where(sensed[..., None], point - pos, 0.0)
+    return np.clip(rel, -obstacle_range, obstacle_range), sensed, sd
+
+
+def clearance_term(signed_distance: np.ndarray, safety_margin: float,
+                   contact_penalty: float) -> np.ndarray:
+    """Clearance reward ``(..., N)``: ``-contact_penalty`` on contact (σ <= 0),
+    ``-((m - σ)/m)²`` inside the safety margin m, else 0."""
+    sd = signed_distance
+    out = np.zeros(sd.shape)
+    if safety_margin > 0:
+        inside = (sd > 0) & (sd < safety_margin)
+        frac = (safety_margin - np.where(inside, sd, safety_margin)) / safety_margin
+        out = np.where(inside, -frac * frac, out)
+    return np.where(sd <= 0, -float(contact_penalty), out)
+
+
+def resolve_obstacle_set(value: Any, dim: int, name: str = "obstacles") -> ObstacleSet:
+    """An unbatched :class:`ObstacleSet` from an instance or a dict of its fields."""
+    if isinstance(value, Mapping):
+        allowed = {"disc_centers", "disc_radii", "box_lows", "box_highs", "wall_starts",
+                   "wall_ends", "wall_half_widths"}
+        unknown = sorted(set(value) - allowed - {"dim"})
+        if unknown:
+            raise ValueError(f"{name} has unknown key(s) {unknown}; allowed: {sorted(allowed)}")
+        value = ObstacleSet(**{"dim": dim, **dict(value)})
+    if not isinstance(value, ObstacleSet):
+        raise ValueError(f"{name} must be None, an ObstacleSet or a dict of its fields, got "
+                         f"{type(value).__name__}")
+    if value.dim != dim:
+        raise ValueError(f"{name}.dim must equal dim={dim}, got {value.dim}")
+    if (value.disc_centers.ndim != 2 or value.box_lows.ndim != 2 or value.wall_starts.ndim != 2):
+        raise ValueError(f"{name} must be one shared layout without a batch axis (random "
+                         "per-swarm layouts come from obstacles=None)")
+    return value
+
+
+def _perp_basis(e: np.ndarray) -> np.ndarray:
+    """Rows: an orthonormal basis of the complement of the unit vector ``e``."""
+    if e.size == 2:
+        return np.array([[-e[1], e[0]]])
+    return np.linalg.svd(e[None, :])[2][1:]
+
+
+def random_obstacle_field(rng: np.random.Generator, batch: int, *, dim: int, n_discs: int,
+                          n_walls: int, start_center: np.ndarray, start_half: float,
+                          goal: np.ndarray, goal_radius: float, field_half_width: float,
+                          disc_radius_range: tuple[float, float],
+                          wall_length_range: tuple[float, float], wall_half_width: float,
+                          gap: float, max_tries: int = 100) -> dict[str, np.ndarray]:
+    """Seeded random obstacle layouts, one per swarm, between a start box and a goal ball.
+
+    Obstacle centres are uniform in a corridor: along the start→goal axis in [0, ||goal −
+    start||] and laterally in [-W, W] on each orthogonal axis. Each obstacle's bounding ball
+    (radius + gap for discs, half-length + half-width + gap for walls) must stay clear of the
+    start box ``[start − h, start + h]^d`` and of the goal ball; offending obstacles are
+    resampled (vectorized) up to ``max_tries`` times.
+
+    Returns:
+        ``{ObstacleSet field: array with leading axis batch}`` (boxes empty).
+
+    Raises:
+        ValueError: when no valid layout is found in ``max_tries`` rounds.
+    """
+    start = np.asarray(start_center, float)
+    goal = np.asarray(goal, float)
+    axis = goal - start
+    length = float(np.linalg.norm(axis))
+    e = axis / length
+    perp = _perp_basis(e)
+
+    def centres(count: int) -> np.ndarray:
+        lam = rng.uniform(0.0, length, count)
+        lat = rng.uniform(-field_half_width, field_half_width, (count, dim - 1))
+        return start + lam[:, None] * e + lat @ perp
+
+    def clear(c: np.ndarray, rb: np.ndarray) -> np.ndarray:
+        _, d_box = box_query(c[:, None, :], (start - start_half)[None], (start + start_half)[None])
+        d_goal = np.linalg.norm(c - goal, axis=-1) - goal_radius
+        return (d_box[:, 0, 0] > rb + gap) & (d_goal > rb + gap)
+
+    def place(m: int, rb: np.ndarray, what: str) -> np.ndarray:
+        rb = rb.reshape(-1)
+        c = centres(rb.size)
+        bad = ~clear(c, rb)
+        for _ in range(max_tries):
+            if not bad.any():
+                return c.reshape(batch, m, dim)
+            c[bad] = centres(int(bad.sum()))
+            bad[bad] = ~clear(c[bad], rb[bad])
+        if not bad.any():
+            return c.reshape(batch, m, dim)
+        raise ValueError(f"could not place {m} {what} clear of the start box and the goal in "
+                         f"{max_tries} tries: lower n_discs/n_walls or the obstacle sizes, or "
+                         "raise field_half_width or the start-goal distance")
+
+    radii = rng.uniform(*disc_radius_range, (batch, n_discs))
+    discs = place(n_discs, radii, "discs") if n_discs else np.zeros((batch, 0, dim))
+    lengths = rng.uniform(*wall_length_range, (batch, n_walls))
+    if dim == 2:
+        th = rng.uniform(0.0, math.pi, (batch, n_walls))
+        u = np.stack([np.cos(th), np.sin(th)], axis=-1)
+    else:
+        u = rng.normal(size=(batch, n_walls, dim))
+        nrm = np.linalg.norm(u, axis=-1, keepdims=True)
+        u = np.where(nrm > 1e-12, u / np.maximum(nrm, 1e-12), np.eye(dim)[0])
+    mids = (place(n_walls, 0.5 * lengths + wall_half_width, "walls") if n_walls
+            else np.zeros((batch, 0, dim)))
+    half = 0.5 * lengths[..., None] * u
+    return {
+        "disc_centers": discs,
+        "disc_radii": radii,
+        "box_lows": np.zeros((batch, 0, dim)),
+        "box_highs": np.zeros((batch, 0, dim)),
+        "wall_starts": mids - half,
+        "wall_ends": mids + half,
+        "wall_half_widths": np.full((batch, n_walls), float(wall_half_width)),
+    }
+
+
+def _check_range(name: str, value: Any) -> tuple[float, float]:
+    try:
+        lo, hi = value
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a pair (low, high), got {value!r}") from None
+    lo = check_real(f"{name}[0]", lo, low=0.0, low_open=True)
+    hi = check_real(f"{name}[1]", hi, low=lo)
+    return (lo, hi)
+
+
+# ---------------------------------------------------------------------------------------------
+# parameters
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ObstaclesParams(ScenarioParams):
+    """Parameters of ``obstacles``: the common ones plus the layout, goal and sensing.
+
+    Args:
+        obstacles: a fixed shared layout (:class:`ObstacleSet` or a dict of its fields, no
+            batch axis), or ``None`` for a seeded random layout per swarm.
+        n_discs: discs in a random layout (>= 0).
+        n_walls: walls in a random layout (>= 0).
+        disc_radius_range: (low, high) of the random disc radii (0 < low <= high).
+        wall_length_range: (low, high) of the random wall lengths (0 < low <= high).
+        wall_half_width: half-thickness of the random walls (>= 0).
+        field_half_width: lateral half-width of the random field; ``None`` means
+            ``spread + 4``.
+        start_center: centre of the start box ``(d,)``; ``None`` means the origin.
+        goal: goal centre ``(d,)``; ``None`` means ``start_center + (2·spread + goal_radius +
+            5)·e_x``. The goal ball must not overlap the start box.
+        goal_radius: radius of the goal region (> 0).
+        obstacle_range: obstacle-sensing range r_o, 0 < r_o <= visibility_radius.
+        safety_margin: clearance below which the ``clearance`` penalty starts,
+            0 <= m <= obstacle_range.
+        contact_penalty: penalty on contact, signed distance <= 0 (>= 0).
+        goal_distance_clip: upper bound D of the ``goal_distance`` observation; ``None``
+            means ``2(||goal - start_center|| + spread·sqrt(d))``.
+    """
+
+    max_cycles: int = 800
+    obstacles: Any = None
+    n_discs: int = 4
+    n_walls: int = 1
+    disc_radius_range: tuple[float, float] = (0.3, 0.8)
+    wall_length_range: tuple[float, float] = (1.0, 2.0)
+    wall_half_width: float = 0.1
+    field_half_width: float | None = None
+    start_center: Any = None
+    goal: Any = None
+    goal_radius: float = 2.0
+    obstacle_range: float = 1.0
+    safety_margin: float = 0.3
+    contact_penalty: float = 10.0
+    goal_distance_clip: float | None = None
+
+    DEFAULT_REWARD_WEIGHTS = {**ScenarioParams.DEFAULT_REWARD_WEIGHTS,
+                              "clearance": 1.0, "progress": 1.0}
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        s = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        d = self.dim
+        if self.obstacles is not None:
+            s("obstacles", resolve_obstacle_set(self.obstacles, d))
+        s("n_discs", check_int("n_discs", self.n_discs, low=0))
+        s("n_walls", check_int("n_walls", self.n_walls, low=0))
+        s("disc_radius_range", _check_range("disc_radius_range", self.disc_radius_range))
+        s("wall_length_range", _check_range("wall_length_range", self.wall_length_range))
+        s("wall_half_width", check_real("wall_half_width", self.wall_half_width, low=0.0))
+        if self.field_half_width is None:
+            s("field_half_width", self.spread + 4.0)
+        else:
+            s("field_half_width", check_real("field_half_width", self.field_half_width,
+                                             low=0.0, low_open=True))
+        start = (np.zeros(d) if self.start_center is None
+                 else check_array("start_center", self.start_center, shape=(d,)))
+        s("start_center", tuple(float(v) for v in start))
+        s("goal_radius", check_real("goal_radius", self.goal_radius, low=0.0, low_open=True))
+        if self.goal is None:
+            goal = start + (2.0 * self.spread + self.goal_radius + 5.0) * np.eye(d)[0]
+        else:
+            goal = check_array("goal", self.goal, shape=(d,))
+        s("goal", tuple(float(v) for v in goal))
+        sep = float(np.linalg.norm(goal - start))
+        need = self.goal_radius + self.spread * math.sqrt(d)
+        if sep <= need:
+            raise ValueError(f"goal must lie farther than goal_radius + init spread·sqrt(d) = "
+                             f"{need:.4g} from start_center (the goal region would overlap the "
+                             f"start box), got distance {sep:.4g}")
+        s("obstacle_range", check_real("obstacle_range", self.obstacle_range, low=0.0,
+                                       high=self.visibility_radius, low_open=True))
+        s("safety_margin", check_real("safety_margin", self.safety_margin, low=0.0,
+                                      high=self.obstacle_range))
+        s("contact_penalty", check_real("contact_penalty", self.contact_penalty, low=0.0))
+        if self.goal_distance_clip is None:
+            s("goal_distance_clip", 2.0 * (sep + self.spread * math.sqrt(d)))
+        else:
+            s("goal_distance_clip", check_real("goal_distance_clip", self.goal_distance_clip,
+                                               low=0.0, low_open=True))
+
+
+# ---------------------------------------------------------------------------------------------
+# the scenario
+# ---------------------------------------------------------------------------------------------
+@register
+class Obstacles(Scenario):
+    """Aggregation and migration to a goal through obstacles (see the module docstring)."""
+
+    name = "obstacles"
+    version = 0
+    Params = ObstaclesParams
+
+    # -- layout ---------------------------------------------------------------------------
+    def extra_fields(self) -> list[ObsField]:
+        p = self.params
+        d, ro = p.dim, p.obstacle_range
+        return [
+            ObsField("obstacle_rel_pos", (d,), -ro, ro,
+                     "v_i - x_i, closest obstacle boundary point within r_o (else 0)"),
+            ObsField("obstacle_mask", (1,), 0.0, 1.0, "1 when an obstacle is within r_o"),
+            ObsField("goal_direction", (d,), -1.0, 1.0, "unit vector from the robot to the goal"),
+            ObsField("goal_distance", (1,), 0.0, p.goal_distance_clip,
+                     "distance to the goal centre, clipped"),
+        ]
+
+    # -- obstacles ------------------------------------------------------------------------
+    def obstacle_set(self, state: SwarmState) -> ObstacleSet:
+        """The batched obstacle layout of ``state`` (arrays with leading axis B)."""
+        ex = state.extras
+        return ObstacleSet(dim=self.params.dim,
+                           **{f: ex[k] for f, k in OBSTACLE_EXTRAS.items()})
+
+    def obstacles_for(self, state: SwarmState, index: int) -> ObstacleSet:
+        """The layout of swarm ``index`` (no batch axis), for the renderer."""
+        ex = state.extras
+        return ObstacleSet(dim=self.params.dim,
+                           **{f: ex[k][index] for f, k in OBSTACLE_EXTRAS.items()})
+
+    def _sensed(self, state: SwarmState, graph: LocalGraph | None):
+        cached = getattr(graph, "_obstacle_sensing", None) if graph is not None else None
+        if cached is not None and cached[0] is state.pos:
+            return cached[1]
+        out = sense_obstacles(self.obstacle_set(state), state.pos, self.params.obstacle_range)
+        if graph is not None:
+            graph._obstacle_sensing = (state.pos, out)
+        return out
+
+    def _goal_offsets(self, pos: np.ndarray):
+        rel = np.asarray(self.params.goal) - pos
+        dist = np.sqrt(np.einsum("...k,...k->...", rel, rel))
+        return rel, dist
+
+    # -- hooks ----------------------------------------------------------------------------
+    def sample_positions(self, rng: np.random.Generator, batch: int) -> np.ndarray:
+        p = self.params
+        start = np.asarray(p.start_center)
+        pos = super().sample_positions(rng, batch) + start
+        if p.obstacles is None or p.obstacles.count == 0:
+            return pos
+        for _ in range(p.max_init_tries):
+            _, sd = closest_boundary(p.obstacles, pos)
+            bad = (sd <= 0).any(axis=-1)
+            if not bad.any():
+                return pos
+            pos[bad] = super().sample_positions(rng, int(bad.sum())) + start
+        raise ValueError(f"could not sample a start outside the obstacles in max_init_tries="
+                         f"{p.max_init_tries} tries: move start_center or the obstacles")
+
+    def initial_extras(self, rng: np.random.Generator, batch: int,
+                       pos: np.ndarray) -> dict[str, np.ndarray]:
+        p = self.params
+        if p.obstacles is None:
+            layout = random_obstacle_field(
+                rng, batch, dim=p.dim, n_discs=p.n_discs, n_walls=p.n_walls,
+                start_center=np.asarray(p.start_center), start_half=p.spread,
+                goal=np.asarray(p.goal), goal_radius=p.goal_radius,
+                field_half_width=p.field_half_width, disc_radius_range=p.disc_radius_range,
+                wall_length_range=p.wall_length_range, wall_half_width=p.wall_half_width,
+                gap=max(p.safety_margin, p.collision_distance), max_tries=p.max_init_tries)
+        else:
+            o = p.obstacles
+            layout = {f: np.broadcast_to(getattr(o, f), (batch,) + getattr(o, f).shape).copy()
+                      for f in OBSTACLE_EXTRAS}
+        extras = {OBSTACLE_EXTRAS[f]: v for f, v in layout.items()}
+        alive = np.ones(pos.shape[:2], bool)
+        xb = barycenter(pos, alive)
+        in_goal = np.linalg.norm(xb - np.asarray(p.goal), axis=-1) <= p.goal_radius
+        extras["time_to_goal"] = np.where(in_goal, 0, -1).astype(np.int64)
+        extras["goal_distance_prev"] = self._goal_offsets(pos)[1]
+        return extras
+
+    def advance(self, state: SwarmState, vel: np.ndarray) -> SwarmState:
+        """x' = u (base integration), plus the goal bookkeeping in ``extras``."""
+        new = super().advance(state, vel)
+        p = self.params
+        extras = dict(state.extras)
+        extras["goal_distance_prev"] = self._goal_offsets(state.pos)[1]
+        xb = barycenter(new.pos, new.alive)
+        in_goal = np.linalg.norm(xb - np.asarray(p.goal), axis=-1) <= p.goal_radius
+        ttg = state.extras["time_to_goal"]
+        extras["time_to_goal"] = np.where((ttg < 0) & in_goal, new.t, ttg).astype(np.int64)
+        return SwarmState(new.pos, new.vel, new.alive, new.t, extras)
+
+    def observe_extra(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
+        p = self.params
+        rel, sensed, _ = self._sensed(state, graph)
+        g_rel, g_dist = self._goal_offsets(state.pos)
+        safe = g_dist > 0
+        direction = np.where(safe[..., None], g_rel / np.where(safe, g_dist, 1.0)[..., None], 0.0)
+        return {
+            "obstacle_rel_pos": rel,
+            "obstacle_mask": sensed[..., None].astype(float),
+            "goal_direction": np.clip(direction, -1.0, 1.0),
+            "goal_distance": np.minimum(g_dist, p.goal_distance_clip)[..., None],
+        }
+
+    def reward_terms(self, state: SwarmState, graph: LocalGraph,
+                     vel: np.ndarray) -> dict[str, np.ndarray]:
+        p = self.params
+        terms = super().reward_terms(state, graph, vel)
+        _, _, sd = self._sensed(state, graph)
+        terms["clearance"] = clearance_term(sd, p.safety_margin, p.contact_penalty)
+        dist = self._goal_offsets(state.pos)[1]
+        terms["progress"] = (state.extras["goal_distance_prev"] - dist) / (p.max_speed * p.dt)
+        return terms
+
+    def extra_metrics(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
+        p = self.params
+        _, _, sd = self._sensed(state, graph)
+        alive = state.alive
+        cap = p.goal_distance_clip
+        min_clear = np.minimum(np.where(alive, sd, np.inf).min(axis=-1, initial=np.inf), cap)
+        dist = self._goal_offsets(state.pos)[1]
+        n_alive = np.maximum(alive.sum(axis=-1), 1)
+        xb = barycenter(state.pos, alive)
+        return {
+            "min_clearance": min_clear,
+            "contacts": (alive & (sd <= 0)).sum(axis=-1),
+            "goal_reached": (alive & (dist <= p.goal_radius)).sum(axis=-1) / n_alive,
+            "goal_distance": np.linalg.norm(xb - np.asarray(p.goal), axis=-1),
+            "time_to_goal": state.extras["time_to_goal"].copy(),
+        }
+
+    # -- rendering ------------------------------------------------------------------------
+    def render_overlay(self, ax, state: SwarmState, index: int) -> None:
+        """Draw the goal region (and the start box centre) on a matplotlib axes."""
+        from matplotlib.patches import Circle
+
+        p = self.params
+        g = np.asarray(p.goal)[:2]
+        ax.add_patch(Circle(g, p.goal_radius, facecolor="tab:green", alpha=0.2,
+                            edgecolor="tab:green", zorder=0))
+        ax.plot(*g, marker="*", color="tab:green", markersize=10, zorder=2)
