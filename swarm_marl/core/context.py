@@ -11,8 +11,16 @@ from functools import cached_property
 
 import numpy as np
 
+from swarm_marl.core import accel
 from swarm_marl.core.geometry import pairwise_distances
-from swarm_marl.core.graphs import algebraic_connectivity, connected_components, proximity_adjacency
+from swarm_marl.core.graphs import (
+    DENSE_EIG_MAX_N,
+    algebraic_connectivity,
+    connected_components,
+    proximity_adjacency,
+    sparse_algebraic_connectivity,
+)
+from swarm_marl.core.metrics import collision_pairs, min_pairwise_distance
 from swarm_marl.core.neighbors import select_neighbors
 
 __all__ = ["LocalGraph"]
@@ -21,6 +29,12 @@ __all__ = ["LocalGraph"]
 class LocalGraph:
     """Proximity graph and K-nearest visible neighbours of a batch of swarms.
 
+    With the compiled backend (:mod:`swarm_marl.core.accel`, the ``fast`` extra) the neighbour
+    slots, degrees, components, minimum distance and collisions come from one kernel that builds
+    no ``(B, N, N)`` array; the dense ``dist``/``adj`` matrices are then computed only if asked
+    for. Without it (or with ``SWARM_MARL_BACKEND=numpy``, or a field of view) everything comes
+    from the dense numpy reference kernels. Both give identical values (tested).
+
     Args:
         pos: positions ``(B, N, d)``.
         alive: alive mask ``(B, N)``.
@@ -28,26 +42,52 @@ class LocalGraph:
         k: neighbour slots K.
         visible: optional ``(B, N, N)`` sensing restriction (e.g. a field of view); the
             proximity graph ``adj`` and its metrics stay the true, symmetric ones.
+        collision_distance: pairs closer than this count as collisions (``collisions``).
 
     Attributes:
-        dist: pairwise distances ``(B, N, N)``.
-        adj: boolean proximity adjacency ``(B, N, N)`` (``dist <= r``, alive robots only).
         nb_idx, nb_mask, nb_dist: ``(B, N, K)`` neighbour slots (see
             :func:`swarm_marl.core.neighbors.select_neighbors`).
     """
 
     def __init__(self, pos: np.ndarray, alive: np.ndarray, radius: float, k: int,
-                 visible: np.ndarray | None = None) -> None:
+                 visible: np.ndarray | None = None, collision_distance: float = 0.0) -> None:
         self.pos = pos
         self.alive = alive
         #: ``None`` when every robot is alive (lets kernels skip the masking)
         self.alive_or_none = None if alive.all() else alive
         self.radius = radius
-        self.dist = pairwise_distances(pos)
-        self.adj = proximity_adjacency(self.dist, radius, self.alive_or_none)
-        #: what each robot senses: ``adj`` restricted by an optional field of view (not symmetric)
-        self.sensed = self.adj if visible is None else self.adj & visible
-        self.nb_idx, self.nb_mask, self.nb_dist = select_neighbors(self.dist, self.sensed, k)
+        self.collision_distance = collision_distance
+        self.cache: dict = {}  # scenario hooks may memoise per-step work here
+        self._visible = visible
+        if visible is None and accel.enabled():
+            out = accel.perceive(pos, alive, radius, k, collision_distance)
+            self.nb_idx, self.nb_mask, self.nb_dist = out["nb_idx"], out["nb_mask"], out["nb_dist"]
+            self.degree = out["degree"]
+            self._components = (out["components"], out["labels"])
+            self.min_distance = out["min_distance"]
+            self.collisions = out["collisions"]
+            self.compiled = True
+        else:
+            self.dist = pairwise_distances(pos)
+            self.adj = proximity_adjacency(self.dist, radius, self.alive_or_none)
+            self.nb_idx, self.nb_mask, self.nb_dist = select_neighbors(self.dist, self.sensed, k)
+            self.compiled = False
+
+    # dense matrices: eager on the numpy path, on demand on the compiled path
+    @cached_property
+    def dist(self) -> np.ndarray:
+        """Pairwise distances ``(B, N, N)``."""
+        return pairwise_distances(self.pos)
+
+    @cached_property
+    def adj(self) -> np.ndarray:
+        """Boolean proximity adjacency ``(B, N, N)`` (``dist <= r``, alive robots only)."""
+        return proximity_adjacency(self.dist, self.radius, self.alive_or_none)
+
+    @cached_property
+    def sensed(self) -> np.ndarray:
+        """What each robot senses: ``adj`` restricted by the field of view (not symmetric)."""
+        return self.adj if self._visible is None else self.adj & self._visible
 
     @cached_property
     def degree(self) -> np.ndarray:
@@ -69,6 +109,21 @@ class LocalGraph:
         return self._components[1]
 
     @cached_property
+    def min_distance(self) -> np.ndarray:
+        """Smallest distance between two alive robots ``(B,)`` (``inf`` with fewer than two)."""
+        return min_pairwise_distance(self.dist, self.alive_or_none)
+
+    @cached_property
+    def collisions(self) -> np.ndarray:
+        """Pairs of alive robots closer than ``collision_distance`` ``(B,)``."""
+        return collision_pairs(self.dist, self.alive_or_none, self.collision_distance)
+
+    @cached_property
     def lambda2(self) -> np.ndarray:
         """Algebraic connectivity λ2 of the proximity graph ``(B,)`` (0 when disconnected)."""
+        n = self.pos.shape[1]
+        if self.compiled and n > DENSE_EIG_MAX_N and self.pos.shape[0] == 1:
+            rows, cols = accel.edges(self.pos, self.alive, self.radius)
+            return np.array([sparse_algebraic_connectivity(rows, cols, n, self.alive[0],
+                                                           int(self.components[0]))])
         return algebraic_connectivity(self.adj, self.components, self.alive_or_none)

@@ -183,14 +183,35 @@ def algebraic_connectivity(adj: np.ndarray, components: np.ndarray | None = None
         # dead robots are isolated nodes: skip their zero eigenvalues
         out[connected] = np.maximum(np.take_along_axis(vals, (dead + 1)[..., None], axis=-1)[..., 0], 0.0)
         return out
-    from scipy.sparse import csr_matrix, diags
-    from scipy.sparse.linalg import eigsh
-
     res = []
-    for a, nd in zip(sub, dead):  # large swarms come one at a time; not a per-step hot path
-        a = csr_matrix(a.astype(float))
-        lap = diags(np.asarray(a.sum(axis=1)).ravel()) - a
-        vals = eigsh(lap.tocsc(), k=int(nd) + 2, sigma=-1e-3, which="LM", return_eigenvectors=False)
-        res.append(max(float(np.sort(vals)[int(nd) + 1]), 0.0))
+    for a, am in zip(sub, np.broadcast_to(alive, adj.shape[:-1])[connected] if alive is not None
+                     else [None] * len(sub)):  # large swarms come one at a time
+        rows, cols = np.nonzero(np.triu(a, 1))
+        res.append(sparse_algebraic_connectivity(rows, cols, n, am, 1))
     out[connected] = res
     return out
+
+
+def sparse_algebraic_connectivity(rows: np.ndarray, cols: np.ndarray, n: int,
+                                  alive: np.ndarray | None = None, components: int = 1) -> float:
+    """λ2 of one graph given as undirected edges ``rows[e] < cols[e]`` (alive robots only).
+
+    Uses scipy's shift-invert Lanczos on the Laplacian of the alive robots (O(N·degree) memory).
+    """
+    from scipy.sparse import coo_matrix, diags
+    from scipy.sparse.linalg import eigsh
+
+    keep = np.arange(n) if alive is None else np.flatnonzero(alive)
+    m = len(keep)
+    if components != 1 or m < 2:
+        return 0.0
+    remap = np.full(n, -1)
+    remap[keep] = np.arange(m)
+    r, c = remap[rows], remap[cols]
+    w = np.ones(len(r))
+    a = coo_matrix((np.r_[w, w], (np.r_[r, c], np.r_[c, r])), shape=(m, m)).tocsr()
+    lap = (diags(np.asarray(a.sum(axis=1)).ravel()) - a).tocsc()
+    if m <= 3:
+        return max(float(np.linalg.eigvalsh(lap.toarray())[1]), 0.0)
+    vals = eigsh(lap, k=2, sigma=-1e-3, which="LM", return_eigenvectors=False)
+    return max(float(np.sort(vals)[1]), 0.0)

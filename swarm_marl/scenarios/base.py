@@ -42,7 +42,7 @@ from swarm_marl.core.faults import make_fault_model
 from swarm_marl.core.graphs import connected_components, proximity_adjacency
 from swarm_marl.core.geometry import pairwise_distances
 from swarm_marl.core.interactions import Interaction, make_interaction
-from swarm_marl.core.metrics import cohesion_metrics, collision_pairs, min_pairwise_distance
+from swarm_marl.core.metrics import cohesion_metrics
 from swarm_marl.core.neighbors import gather_relative
 from swarm_marl.core.saturation import SATURATIONS, integrate, saturate
 
@@ -459,7 +459,8 @@ class Scenario:
         visible = None
         if p.faults is not None and p.faults.limited_fov:
             visible = F.field_of_view_mask(state.pos, state.extras["heading"], p.faults.field_of_view)
-        return LocalGraph(state.pos, state.alive, p.visibility_radius, p.max_neighbors, visible)
+        return LocalGraph(state.pos, state.alive, p.visibility_radius, p.max_neighbors, visible,
+                          p.collision_distance)
 
     def observe(self, state: SwarmState, graph: LocalGraph,
                 rng: np.random.Generator | None = None) -> dict[str, np.ndarray]:
@@ -488,8 +489,8 @@ class Scenario:
         p = self.params
         alive = graph.alive_or_none
         out = cohesion_metrics(state.pos, alive)
-        out["min_distance"] = min_pairwise_distance(graph.dist, alive)
-        out["collisions"] = collision_pairs(graph.dist, alive, p.collision_distance)
+        out["min_distance"] = graph.min_distance
+        out["collisions"] = graph.collisions
         out["components"] = graph.components
         if p.compute_lambda2:
             out["lambda2"] = graph.lambda2

@@ -1,0 +1,376 @@
+"""Compiled perception kernels (numba), used when the optional ``fast`` extra is installed.
+
+:func:`perceive` computes, for B swarms at once and without any ``(B, N, N)`` array, exactly
+what the numpy reference path (:mod:`swarm_marl.core.neighbors`, :mod:`~swarm_marl.core.graphs`,
+:mod:`~swarm_marl.core.metrics`) computes from the dense distance matrix: the K nearest visible
+neighbours (sorted by distance, ties by index), degrees, connected components (lowest member
+index as label), the minimum pairwise distance and the number of colliding pairs. Distances are
+evaluated with the same floating-point operations as :func:`~swarm_marl.core.geometry.pairwise_distances`
+(``Σ_m (x_im - x_jm)²`` in coordinate order, then ``sqrt``), so results are bit-identical; the
+tests compare both paths.
+
+Two strategies: all pairs (swarms of up to ``CELL_LIST_MIN_N`` robots, parallel over swarms)
+and a cell list with cell size r (larger swarms, parallel over robots), whose time and memory
+are O(N·K) instead of O(N²).
+
+Set the environment variable ``SWARM_MARL_BACKEND=numpy`` to force the reference path.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+__all__ = ["AVAILABLE", "enabled", "use_backend", "perceive", "edges", "CELL_LIST_MIN_N"]
+
+#: swarms with at least this many robots use the cell list
+CELL_LIST_MIN_N = 512
+
+#: all-pairs batches with at least this many ordered pairs (B·N²) run in parallel over swarms
+PARALLEL_MIN_PAIRS = 1 << 16
+
+try:  # the optional compiled backend
+    import numba
+    from numba import njit, prange
+
+    AVAILABLE = True
+except ImportError:  # pragma: no cover - exercised when the extra is missing
+    AVAILABLE = False
+
+
+_BACKEND = os.environ.get("SWARM_MARL_BACKEND", "auto")
+if _BACKEND not in ("auto", "numpy"):
+    raise ValueError(f"SWARM_MARL_BACKEND must be 'auto' or 'numpy', got {_BACKEND!r}")
+
+
+def enabled() -> bool:
+    """True when the compiled kernels are installed and the backend is not forced to numpy."""
+    return AVAILABLE and _BACKEND != "numpy"
+
+
+class use_backend:  # noqa: N801 - used as a function-like context manager
+    """Context manager selecting the backend: ``with use_backend("numpy"): ...``."""
+
+    def __init__(self, name: str) -> None:
+        if name not in ("auto", "numpy"):
+            raise ValueError(f"backend must be 'auto' or 'numpy', got {name!r}")
+        self.name = name
+
+    def __enter__(self):
+        global _BACKEND
+        self.prev, _BACKEND = _BACKEND, self.name
+        return self
+
+    def __exit__(self, *exc) -> None:
+        global _BACKEND
+        _BACKEND = self.prev
+
+
+if AVAILABLE:
+
+    @njit(cache=True, inline="always")
+    def _insert(kd, ki, c, k, d, j):
+        # insert (d, j) into the sorted top-k list (kd, ki) holding c entries; return new count
+        if c == k:
+            last = k - 1
+            if d > kd[last] or (d == kd[last] and j > ki[last]):
+                return c
+            p = last
+        else:
+            p = c
+            c += 1
+        while p > 0 and (d < kd[p - 1] or (d == kd[p - 1] and j < ki[p - 1])):
+            kd[p] = kd[p - 1]
+            ki[p] = ki[p - 1]
+            p -= 1
+        kd[p] = d
+        ki[p] = j
+        return c
+
+    @njit(cache=True, inline="always")
+    def _find(parent, i):
+        root = i
+        while parent[root] != root:
+            root = parent[root]
+        while parent[i] != root:
+            nxt = parent[i]
+            parent[i] = root
+            i = nxt
+        return root
+
+    @njit(cache=True, inline="always")
+    def _union(parent, i, j):
+        ri = _find(parent, i)
+        rj = _find(parent, j)
+        if ri < rj:
+            parent[rj] = ri
+        elif rj < ri:
+            parent[ri] = rj
+
+    @njit(cache=True, inline="always")
+    def _dist(pos, b, i, j):
+        d = pos.shape[2]
+        diff = pos[b, i, 0] - pos[b, j, 0]
+        s = diff * diff
+        for m in range(1, d):
+            diff = pos[b, i, m] - pos[b, j, m]
+            s += diff * diff
+        return np.sqrt(s)
+
+    @njit(cache=True, inline="always")
+    def _finish(b, n, k, alive, parent, cnt, kd, ki, nb_idx, nb_mask, nb_dist, labels, comps):
+        ncomp = 0
+        for i in range(n):
+            if alive[b, i]:
+                r = _find(parent, i)
+                labels[b, i] = r
+                if r == i:
+                    ncomp += 1
+            else:
+                labels[b, i] = -1
+            for s in range(k):
+                if s < cnt[i]:
+                    nb_idx[b, i, s] = ki[i, s]
+                    nb_dist[b, i, s] = kd[i, s]
+                    nb_mask[b, i, s] = True
+                else:
+                    nb_idx[b, i, s] = i
+                    nb_dist[b, i, s] = 0.0
+                    nb_mask[b, i, s] = False
+        comps[b] = ncomp
+
+    @njit(cache=True)
+    def _pairs_one(b, pos, alive, radius, k, cd, nb_idx, nb_mask, nb_dist, degree, labels,
+                   comps, mind, ncoll):
+        n = alive.shape[1]
+        parent = np.arange(n)
+        kd = np.full((n, max(k, 1)), np.inf)
+        ki = np.full((n, max(k, 1)), -1)
+        cnt = np.zeros(n, np.int64)
+        deg = np.zeros(n, np.int64)
+        best = np.inf
+        coll = 0
+        for i in range(n):
+            if not alive[b, i]:
+                continue
+            for j in range(i + 1, n):
+                if not alive[b, j]:
+                    continue
+                d = _dist(pos, b, i, j)
+                if d < best:
+                    best = d
+                if d < cd:
+                    coll += 1
+                if d <= radius:
+                    deg[i] += 1
+                    deg[j] += 1
+                    _union(parent, i, j)
+                    if k > 0:
+                        cnt[i] = _insert(kd[i], ki[i], cnt[i], k, d, j)
+                        cnt[j] = _insert(kd[j], ki[j], cnt[j], k, d, i)
+        for i in range(n):
+            degree[b, i] = deg[i]
+        mind[b] = best
+        ncoll[b] = coll
+        _finish(b, n, k, alive, parent, cnt, kd, ki, nb_idx, nb_mask, nb_dist, labels, comps)
+
+    @njit(cache=True, parallel=True)
+    def _perceive_pairs_parallel(pos, alive, radius, k, cd, nb_idx, nb_mask, nb_dist, degree,
+                                 labels, comps, mind, ncoll):
+        for b in prange(alive.shape[0]):
+            _pairs_one(b, pos, alive, radius, k, cd, nb_idx, nb_mask, nb_dist, degree, labels,
+                       comps, mind, ncoll)
+
+    @njit(cache=True)
+    def _perceive_pairs_serial(pos, alive, radius, k, cd, nb_idx, nb_mask, nb_dist, degree,
+                               labels, comps, mind, ncoll):
+        for b in range(alive.shape[0]):
+            _pairs_one(b, pos, alive, radius, k, cd, nb_idx, nb_mask, nb_dist, degree, labels,
+                       comps, mind, ncoll)
+
+    @njit(cache=True)
+    def _cells(pos, b, alive, radius):
+        n, d = pos.shape[1], pos.shape[2]
+        lo = np.full(d, np.inf)
+        for i in range(n):
+            for m in range(d):
+                if pos[b, i, m] < lo[m]:
+                    lo[m] = pos[b, i, m]
+        coords = np.zeros((n, d), np.int64)
+        dims = np.ones(d, np.int64)
+        for i in range(n):
+            for m in range(d):
+                c = np.int64(np.floor((pos[b, i, m] - lo[m]) / radius))
+                coords[i, m] = c
+                if c + 3 > dims[m]:
+                    dims[m] = c + 3
+        key = np.zeros(n, np.int64)
+        for i in range(n):
+            kk = 0
+            for m in range(d):
+                kk = kk * dims[m] + coords[i, m] + 1
+            key[i] = kk
+        order = np.argsort(key, kind="mergesort")
+        skeys = key[order]
+        return coords, dims, skeys, order
+
+    @njit(cache=True, inline="always")
+    def _cell_key(coords, dims, i, off):
+        d = dims.shape[0]
+        kk = 0
+        for m in range(d):
+            kk = kk * dims[m] + coords[i, m] + 1 + off[m]
+        return kk
+
+    @njit(cache=True)
+    def _offsets(d):
+        total = 3 ** d
+        out = np.zeros((total, d), np.int64)
+        for t in range(total):
+            v = t
+            for m in range(d):
+                out[t, m] = v % 3 - 1
+                v //= 3
+        return out
+
+    @njit(cache=True, parallel=True)
+    def _perceive_cells(pos, alive, radius, k, cd, nb_idx, nb_mask, nb_dist, degree, labels,
+                        comps, mind, ncoll):
+        nbatch, n = alive.shape
+        d = pos.shape[2]
+        offs = _offsets(d)
+        for b in range(nbatch):
+            coords, dims, skeys, order = _cells(pos, b, alive, radius)
+            kd = np.full((n, max(k, 1)), np.inf)
+            ki = np.full((n, max(k, 1)), -1)
+            cnt = np.zeros(n, np.int64)
+            for i in prange(n):
+                if not alive[b, i]:
+                    degree[b, i] = 0
+                    continue
+                dg = 0
+                for t in range(offs.shape[0]):
+                    key = _cell_key(coords, dims, i, offs[t])
+                    s = np.searchsorted(skeys, key)
+                    while s < n and skeys[s] == key:
+                        j = order[s]
+                        s += 1
+                        if j == i or not alive[b, j]:
+                            continue
+                        dd = _dist(pos, b, i, j)
+                        if dd <= radius:
+                            dg += 1
+                            if k > 0:
+                                cnt[i] = _insert(kd[i], ki[i], cnt[i], k, dd, j)
+                degree[b, i] = dg
+            # components, min distance and collisions: one sequential pass over pairs j > i
+            parent = np.arange(n)
+            best = np.inf
+            coll = 0
+            reach = max(radius, cd)
+            for i in range(n):
+                if not alive[b, i]:
+                    continue
+                for t in range(offs.shape[0]):
+                    key = _cell_key(coords, dims, i, offs[t])
+                    s = np.searchsorted(skeys, key)
+                    while s < n and skeys[s] == key:
+                        j = order[s]
+                        s += 1
+                        if j <= i or not alive[b, j]:
+                            continue
+                        dd = _dist(pos, b, i, j)
+                        if dd < best:
+                            best = dd
+                        if dd < cd:
+                            coll += 1
+                        if dd <= radius:
+                            _union(parent, i, j)
+            if not reach <= radius:
+                # collision distance beyond the cell size: count the rest by brute force
+                coll = 0
+                for i in range(n):
+                    for j in range(i + 1, n):
+                        if alive[b, i] and alive[b, j] and _dist(pos, b, i, j) < cd:
+                            coll += 1
+            if best == np.inf:
+                # no pair within one cell of each other: fall back to the exact minimum
+                for i in range(n):
+                    for j in range(i + 1, n):
+                        if alive[b, i] and alive[b, j]:
+                            dd = _dist(pos, b, i, j)
+                            if dd < best:
+                                best = dd
+            mind[b] = best
+            ncoll[b] = coll
+            _finish(b, n, k, alive, parent, cnt, kd, ki, nb_idx, nb_mask, nb_dist, labels, comps)
+
+
+if AVAILABLE:
+
+    @njit(cache=True)
+    def _edges_cells(pos, alive, radius):
+        n = alive.shape[1]
+        d = pos.shape[2]
+        offs = _offsets(d)
+        coords, dims, skeys, order = _cells(pos, 0, alive, radius)
+        rows = []
+        cols = []
+        for i in range(n):
+            if not alive[0, i]:
+                continue
+            for t in range(offs.shape[0]):
+                key = _cell_key(coords, dims, i, offs[t])
+                s = np.searchsorted(skeys, key)
+                while s < n and skeys[s] == key:
+                    j = order[s]
+                    s += 1
+                    if j <= i or not alive[0, j]:
+                        continue
+                    if _dist(pos, 0, i, j) <= radius:
+                        rows.append(i)
+                        cols.append(j)
+        return np.array(rows, np.int64), np.array(cols, np.int64)
+
+
+def edges(pos: np.ndarray, alive: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Undirected proximity edges ``(rows, cols)`` with ``rows < cols`` of one swarm ``(1, N, d)``."""
+    return _edges_cells(np.ascontiguousarray(pos, dtype=np.float64),
+                        np.ascontiguousarray(alive, dtype=np.bool_), float(radius))
+
+
+def perceive(pos: np.ndarray, alive: np.ndarray, radius: float, k: int,
+             collision_distance: float, cells: bool | None = None) -> dict[str, np.ndarray]:
+    """Compiled perception of B swarms (see the module docstring).
+
+    Args:
+        pos: positions ``(B, N, d)``.
+        alive: alive mask ``(B, N)``.
+        radius: visibility radius r.
+        k: neighbour slots K.
+        collision_distance: pairs closer than this collide.
+        cells: force the cell list (True) or all pairs (False); ``None`` picks by size.
+
+    Returns:
+        dict with ``nb_idx, nb_mask, nb_dist`` ``(B, N, K)``, ``degree, labels`` ``(B, N)``,
+        ``components, min_distance, collisions`` ``(B,)``.
+    """
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    alive = np.ascontiguousarray(alive, dtype=np.bool_)
+    b, n, _ = pos.shape
+    out = {
+        "nb_idx": np.empty((b, n, k), np.int64), "nb_mask": np.empty((b, n, k), np.bool_),
+        "nb_dist": np.empty((b, n, k), np.float64), "degree": np.empty((b, n), np.int64),
+        "labels": np.empty((b, n), np.int64), "components": np.empty(b, np.int64),
+        "min_distance": np.empty(b, np.float64), "collisions": np.empty(b, np.int64),
+    }
+    use_cells = n >= CELL_LIST_MIN_N if cells is None else cells
+    if use_cells:
+        fn = _perceive_cells
+    else:  # threads only pay off with enough swarms to share out
+        fn = _perceive_pairs_parallel if b * n * n >= PARALLEL_MIN_PAIRS else _perceive_pairs_serial
+    fn(pos, alive, float(radius), int(k), float(collision_distance), out["nb_idx"], out["nb_mask"],
+       out["nb_dist"], out["degree"], out["labels"], out["components"], out["min_distance"],
+       out["collisions"])
+    return out
