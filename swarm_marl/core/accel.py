@@ -22,7 +22,8 @@ import os
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "enabled", "use_backend", "perceive", "edges", "CELL_LIST_MIN_N"]
+__all__ = ["AVAILABLE", "enabled", "use_backend", "perceive", "gather_relative", "edges",
+           "CELL_LIST_MIN_N"]
 
 #: swarms with at least this many robots use the cell list
 CELL_LIST_MIN_N = 512
@@ -332,6 +333,29 @@ if AVAILABLE:
                         rows.append(i)
                         cols.append(j)
         return np.array(rows, np.int64), np.array(cols, np.int64)
+
+
+if AVAILABLE:
+
+    @njit(cache=True, parallel=True)
+    def _gather_relative(values, idx, mask, out):
+        b, n, k = idx.shape
+        m = values.shape[2]
+        for bb in prange(b):
+            for i in range(n):
+                for s in range(k):
+                    j = idx[bb, i, s]
+                    w = 1.0 if mask[bb, i, s] else 0.0
+                    for c in range(m):
+                        out[bb, i, s, c] = (values[bb, j, c] - values[bb, i, c]) * w
+
+
+def gather_relative(values: np.ndarray, idx: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Compiled :func:`swarm_marl.core.neighbors.gather_relative` (same values, bit for bit)."""
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    out = np.empty(idx.shape + (values.shape[-1],))
+    _gather_relative(values, idx, mask, out)
+    return out
 
 
 def edges(pos: np.ndarray, alive: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:

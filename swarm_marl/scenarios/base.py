@@ -36,6 +36,7 @@ import numpy as np
 
 from swarm_marl.core import rewards as R
 from swarm_marl.core._validate import check_choice, check_int, check_real
+from swarm_marl.core import accel
 from swarm_marl.core import faults as F
 from swarm_marl.core.context import LocalGraph
 from swarm_marl.core.faults import make_fault_model
@@ -266,10 +267,11 @@ class ObservationLayout:
     def flatten(self, values: Mapping[str, np.ndarray]) -> np.ndarray:
         """Pack ``{name: (B, N, *shape)}`` into a new float32 array ``(B, N, size)``."""
         first = next(iter(values.values()))
-        out = np.empty(first.shape[:2] + (self.size,), np.float32)
+        lead = first.shape[:2]
+        out = np.empty(lead + (self.size,), np.float32)
         for f in self.fields:
-            v = values[f.name]
-            out[..., self.slices[f.name]] = v.reshape(v.shape[:2] + (f.size,))
+            # a view of the output slice shaped like the field: one casting copy, no temporary
+            out[..., self.slices[f.name]].reshape(lead + f.shape)[...] = values[f.name]
         return out
 
     def unflatten(self, flat: np.ndarray) -> dict[str, np.ndarray]:
@@ -469,8 +471,8 @@ class Scenario:
         With sensing noise in ``params.faults`` the relative positions are perturbed with ``rng``.
         """
         p = self.params
-        rel = gather_relative(np.concatenate([state.pos, state.vel], axis=-1), graph.nb_idx,
-                              graph.nb_mask)
+        gather = accel.gather_relative if graph.compiled else gather_relative
+        rel = gather(np.concatenate([state.pos, state.vel], axis=-1), graph.nb_idx, graph.nb_mask)
         d = p.dim
         rel_pos = rel[..., :d]
         if p.faults is not None and p.faults.sensing:
