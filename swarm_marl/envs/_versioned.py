@@ -7,11 +7,11 @@ from functools import partial
 from swarm_marl.envs import factory
 
 
-def versioned(scenario: str) -> dict:
-    """``env``, ``parallel_env`` and ``raw_env`` bound to ``scenario``."""
-    out = {}
+def versioned(scenario: str) -> tuple:
+    """``(env, parallel_env, raw_env)`` bound to ``scenario``."""
+    out = []
     for name in ("env", "parallel_env", "raw_env"):
         fn = partial(getattr(factory, name), scenario)
         fn.__doc__ = f"{getattr(factory, name).__doc__}\n\nScenario: ``{scenario}``."
-        out[name] = fn
-    return out
+        out.append(fn)
+    return tuple(out)

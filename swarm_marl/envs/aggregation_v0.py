@@ -5,5 +5,5 @@ See :mod:`swarm_marl.scenarios.aggregation` for the full description.
 
 from swarm_marl.envs._versioned import versioned
 
-globals().update(versioned("aggregation"))
+env, parallel_env, raw_env = versioned("aggregation")
 __all__ = ["env", "parallel_env", "raw_env"]

@@ -5,5 +5,5 @@ See :mod:`swarm_marl.scenarios.obstacles` for the full description.
 
 from swarm_marl.envs._versioned import versioned
 
-globals().update(versioned("obstacles"))
+env, parallel_env, raw_env = versioned("obstacles")
 __all__ = ["env", "parallel_env", "raw_env"]

@@ -5,5 +5,5 @@ See :mod:`swarm_marl.scenarios.path_following` for the full description.
 
 from swarm_marl.envs._versioned import versioned
 
-globals().update(versioned("path_following"))
+env, parallel_env, raw_env = versioned("path_following")
 __all__ = ["env", "parallel_env", "raw_env"]
