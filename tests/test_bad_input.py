@@ -16,8 +16,13 @@ NAMES = swarm_marl.scenario_names()
 SMALL = {"n_agents": 4}
 
 
+def _size(env):
+    """Length of one action (motion, plus any scenario extras such as a message)."""
+    return env.action_space(env.possible_agents[0]).shape[0]
+
+
 def _zeros(env):
-    return {a: np.zeros(env.params.dim, np.float32) for a in env.agents}
+    return {a: np.zeros(_size(env), np.float32) for a in env.agents}
 
 
 @pytest.fixture(params=NAMES)
@@ -30,7 +35,8 @@ def env(request):
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_non_finite_actions_raise(env, bad):
     actions = _zeros(env)
-    actions["agent_2"] = np.array([0.1, bad][: env.params.dim] + [0.0] * (env.params.dim - 2))
+    actions["agent_2"] = np.zeros(_size(env))
+    actions["agent_2"][:2] = [0.1, bad]
     with pytest.raises(ValueError, match="agent_2"):
         env.step(actions)
     # the env is unchanged and still usable
@@ -40,7 +46,7 @@ def test_non_finite_actions_raise(env, bad):
 
 @pytest.mark.parametrize("shape", [(), (1,), (3, 1), (4,), (1, 2)])
 def test_wrong_action_shape_raises(env, shape):
-    if shape == (env.params.dim,):
+    if shape == (_size(env),):
         pytest.skip("valid shape for this dim")
     actions = _zeros(env)
     actions["agent_1"] = np.zeros(shape)
@@ -59,11 +65,11 @@ def test_non_numeric_and_non_dict_actions_raise(env):
 
 def test_unknown_agent_raises_key_error(env):
     actions = _zeros(env)
-    actions["agent_99"] = np.zeros(env.params.dim)
+    actions["agent_99"] = np.zeros(_size(env))
     with pytest.raises(KeyError, match="agent_99"):
         env.step(actions)
     with pytest.raises(KeyError):
-        env.step({**_zeros(env), "robot": np.zeros(env.params.dim)})
+        env.step({**_zeros(env), "robot": np.zeros(_size(env))})
 
 
 def test_missing_agents_raise(env):
@@ -78,7 +84,7 @@ def test_missing_agents_raise(env):
 @pytest.mark.parametrize("name", NAMES)
 def test_before_reset_raises_runtime_error(name):
     env = swarm_marl.parallel_env(name, **SMALL)
-    zeros = {a: np.zeros(env.params.dim) for a in env.possible_agents}
+    zeros = {a: np.zeros(_size(env)) for a in env.possible_agents}
     with pytest.raises(RuntimeError, match="reset"):
         env.step(zeros)
     with pytest.raises(RuntimeError, match="reset"):
@@ -104,9 +110,9 @@ def test_step_after_episode_end_raises_runtime_error(name):
 def test_out_of_range_actions_are_clipped_with_a_warning(env):
     other = swarm_marl.parallel_env(env.scenario.name, **SMALL)
     other.reset(seed=0)
-    d = env.params.dim
-    big = {a: np.full(d, 5.0 * (-1) ** i) for i, a in enumerate(env.agents)}
-    clipped = {a: np.clip(v, -1, 1) for a, v in big.items()}
+    space = env.action_space("agent_0")
+    big = {a: np.full(_size(env), 5.0 * (-1) ** i) for i, a in enumerate(env.agents)}
+    clipped = {a: np.clip(v, space.low, space.high) for a, v in big.items()}
     with pytest.warns(UserWarning, match="clip"):
         out_big = env.step(big)
     with warnings.catch_warnings():
@@ -195,7 +201,7 @@ def test_never_nan_even_from_coincident_robots(name, family, saturation):
             if mode == 0:
                 actions = _zeros(env)  # coincident robots stay coincident
             else:
-                actions = {a: rng.uniform(-1, 1, d) * (1 if mode == 1 else 1e-9)
+                actions = {a: rng.uniform(-1, 1, _size(env)) * (1 if mode == 1 else 1e-9)
                            for a in env.agents}
             out = env.step(actions)
             _assert_finite(out, f"{name}/{family}/{saturation} step {step}")

@@ -25,7 +25,7 @@ def _rollout(env, seed, steps, action_seed=0):
     for _ in range(steps):
         if not env.agents:
             break
-        actions = {a: gen.uniform(-1, 1, env.params.dim).astype(np.float32) for a in env.agents}
+        actions = {a: gen.uniform(-1, 1, env.action_space(a).shape).astype(np.float32) for a in env.agents}
         out.append((env.step(actions), env.positions, env.velocities, env.state()))
     return out
 

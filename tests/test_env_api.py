@@ -25,8 +25,8 @@ pytestmark = pytest.mark.filterwarnings("ignore:reset\\(\\) ignores unknown opti
 
 
 def _actions(env, rng):
-    d = env.params.dim
-    return {a: rng.uniform(-1, 1, d).astype(np.float32) for a in env.agents}
+    size = env.action_space(env.possible_agents[0]).shape[0]
+    return {a: rng.uniform(-1, 1, size).astype(np.float32) for a in env.agents}
 
 
 # ------------------------------------------------------------------- PettingZoo checkers
@@ -102,9 +102,11 @@ def test_spaces_state_and_observations_over_many_steps(name):
     assert box.shape == (env.observation_layout.size,)
     act = env.action_space(env.agents[0])
     assert isinstance(act, spaces.Box) and act.dtype == np.float32
-    np.testing.assert_array_equal(act.low, -1.0)
-    np.testing.assert_array_equal(act.high, 1.0)
-    assert act.shape == (env.params.dim,)
+    d = env.params.dim  # the motion part is [-1, 1]^d; a scenario may append e.g. a message
+    np.testing.assert_array_equal(act.low[:d], -1.0)
+    np.testing.assert_array_equal(act.high[:d], 1.0)
+    assert act.shape == (env.scenario.action_size,) and act.shape[0] >= d
+    assert np.isfinite(act.low).all() and np.isfinite(act.high).all()
     assert env.state_space.contains(env.state())
     steps = 0
     while env.agents:

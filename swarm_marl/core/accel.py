@@ -337,24 +337,34 @@ if AVAILABLE:
 
 if AVAILABLE:
 
-    @njit(cache=True, parallel=True)
-    def _gather_relative(values, idx, mask, out):
-        b, n, k = idx.shape
+    @njit(cache=True, inline="always")
+    def _gather_one(bb, values, idx, mask, out):
+        n, k = idx.shape[1], idx.shape[2]
         m = values.shape[2]
-        for bb in prange(b):
-            for i in range(n):
-                for s in range(k):
-                    j = idx[bb, i, s]
-                    w = 1.0 if mask[bb, i, s] else 0.0
-                    for c in range(m):
-                        out[bb, i, s, c] = (values[bb, j, c] - values[bb, i, c]) * w
+        for i in range(n):
+            for s in range(k):
+                j = idx[bb, i, s]
+                w = 1.0 if mask[bb, i, s] else 0.0
+                for c in range(m):
+                    out[bb, i, s, c] = (values[bb, j, c] - values[bb, i, c]) * w
+
+    @njit(cache=True, parallel=True)
+    def _gather_relative_parallel(values, idx, mask, out):
+        for bb in prange(idx.shape[0]):
+            _gather_one(bb, values, idx, mask, out)
+
+    @njit(cache=True)
+    def _gather_relative_serial(values, idx, mask, out):
+        for bb in range(idx.shape[0]):
+            _gather_one(bb, values, idx, mask, out)
 
 
 def gather_relative(values: np.ndarray, idx: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """Compiled :func:`swarm_marl.core.neighbors.gather_relative` (same values, bit for bit)."""
     values = np.ascontiguousarray(values, dtype=np.float64)
     out = np.empty(idx.shape + (values.shape[-1],))
-    _gather_relative(values, idx, mask, out)
+    big = idx.size * values.shape[-1] >= PARALLEL_MIN_PAIRS
+    (_gather_relative_parallel if big else _gather_relative_serial)(values, idx, mask, out)
     return out
 
 

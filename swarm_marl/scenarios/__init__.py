@@ -13,6 +13,7 @@ from swarm_marl.scenarios.registry import get_scenario, register, scenario_names
 from swarm_marl.scenarios import aggregation  # noqa: F401  (registers the scenario)
 from swarm_marl.scenarios import obstacles  # noqa: F401  (registers the scenario)
 from swarm_marl.scenarios import path_following  # noqa: F401  (registers the scenario)
+from swarm_marl.scenarios import rendezvous  # noqa: F401  (registers the scenario)
 
 __all__ = [
     "MAX_NEIGHBORS_CAP",
