@@ -56,7 +56,7 @@ def advance(env, obs, steps, seed=0):
 # registry and validation
 # ---------------------------------------------------------------------------------------------
 def test_names():
-    assert baselines.names() == ALL
+    assert baselines.names() == sorted(ALL + ["consensus_rendezvous"])
 
 
 def test_consensus_module_still_importable():
