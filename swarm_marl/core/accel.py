@@ -22,7 +22,8 @@ import os
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "enabled", "use_backend", "perceive", "gather_relative", "edges",
+__all__ = ["AVAILABLE", "enabled", "use_backend", "perceive", "gather_relative", "fill_common_obs",
+           "edges",
            "CELL_LIST_MIN_N"]
 
 #: swarms with at least this many robots use the cell list
@@ -359,12 +360,41 @@ if AVAILABLE:
             _gather_one(bb, values, idx, mask, out)
 
 
+if AVAILABLE:
+
+    @njit(cache=True)
+    def _fill_common_obs(pos, vel, idx, mask, degree, flat, o_vel, o_cnt, o_pos, o_rvel, o_mask):
+        b, n, k = idx.shape
+        d = pos.shape[2]
+        for bb in range(b):
+            for i in range(n):
+                row = flat[bb, i]
+                for c in range(d):
+                    row[o_vel + c] = vel[bb, i, c]
+                row[o_cnt] = degree[bb, i]
+                for s in range(k):
+                    j = idx[bb, i, s]
+                    w = 1.0 if mask[bb, i, s] else 0.0
+                    row[o_mask + s] = w
+                    for c in range(d):
+                        row[o_pos + s * d + c] = (pos[bb, j, c] - pos[bb, i, c]) * w
+                        row[o_rvel + s * d + c] = (vel[bb, j, c] - vel[bb, i, c]) * w
+
+
+def fill_common_obs(pos, vel, idx, mask, degree, flat, o_vel, o_cnt, o_pos, o_rvel, o_mask) -> None:
+    """Write the common observation fields of every robot into the packed ``flat`` (float32).
+
+    Same values as the numpy path: ``x_j - x_i`` etc. in float64, then rounded to float32.
+    """
+    _fill_common_obs(np.ascontiguousarray(pos, np.float64), np.ascontiguousarray(vel, np.float64),
+                     idx, mask, degree, flat, o_vel, o_cnt, o_pos, o_rvel, o_mask)
+
+
 def gather_relative(values: np.ndarray, idx: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """Compiled :func:`swarm_marl.core.neighbors.gather_relative` (same values, bit for bit)."""
     values = np.ascontiguousarray(values, dtype=np.float64)
     out = np.empty(idx.shape + (values.shape[-1],))
-    big = idx.size * values.shape[-1] >= PARALLEL_MIN_PAIRS
-    (_gather_relative_parallel if big else _gather_relative_serial)(values, idx, mask, out)
+    _gather_relative_serial(values, idx, mask, out)
     return out
 
 

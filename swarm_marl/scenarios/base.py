@@ -50,6 +50,7 @@ from swarm_marl.core.saturation import SATURATIONS, integrate, saturate
 __all__ = [
     "MAX_NEIGHBORS_CAP",
     "ObsField",
+    "ObsFields",
     "ObservationLayout",
     "Scenario",
     "ScenarioParams",
@@ -265,7 +266,13 @@ class ObservationLayout:
             if self.fields else np.zeros(0, np.float32)
 
     def flatten(self, values: Mapping[str, np.ndarray]) -> np.ndarray:
-        """Pack ``{name: (B, N, *shape)}`` into a new float32 array ``(B, N, size)``."""
+        """Pack ``{name: (B, N, *shape)}`` into a new float32 array ``(B, N, size)``.
+
+        An :class:`ObsFields` that is already packed returns its packed array (no copy).
+        """
+        packed = getattr(values, "flat", None)
+        if packed is not None:
+            return packed
         first = next(iter(values.values()))
         lead = first.shape[:2]
         out = np.empty(lead + (self.size,), np.float32)
@@ -287,6 +294,12 @@ class ObservationLayout:
             rows.append(f"| `{f.name}` | {sl.start}:{sl.stop} | {f.shape} | [{f.low:g}, {f.high:g}] "
                         f"| {f.doc} |")
         return "\n".join(rows)
+
+
+class ObsFields(dict):
+    """Observation fields that are views of one packed float32 array, kept in ``.flat``."""
+
+    flat: np.ndarray | None = None
 
 
 @dataclass
@@ -466,16 +479,33 @@ class Scenario:
 
     def observe(self, state: SwarmState, graph: LocalGraph,
                 rng: np.random.Generator | None = None) -> dict[str, np.ndarray]:
-        """All observation fields ``{name: (B, N, *shape)}`` (float64; packed by the layout).
+        """All observation fields ``{name: (B, N, *shape)}`` (packed by the layout).
 
         With sensing noise in ``params.faults`` the relative positions are perturbed with ``rng``.
+        On the compiled path the common fields are written straight into the packed float32
+        observation and returned as views of it (an :class:`ObsFields`, which
+        :meth:`ObservationLayout.flatten` returns without copying); the values are the same.
         """
         p = self.params
+        noisy = p.faults is not None and p.faults.sensing
+        if graph.compiled and not noisy:
+            lay = self.layout
+            flat = np.empty(state.pos.shape[:2] + (lay.size,), np.float32)
+            sl = lay.slices
+            accel.fill_common_obs(state.pos, state.vel, graph.nb_idx, graph.nb_mask, graph.degree,
+                                  flat, sl["velocity"].start, sl["neighbor_count"].start,
+                                  sl["neighbor_rel_pos"].start, sl["neighbor_rel_vel"].start,
+                                  sl["neighbor_mask"].start)
+            obs = ObsFields(lay.unflatten(flat))
+            obs.flat = flat
+            for name, value in self.observe_extra(state, graph).items():
+                obs[name][...] = value
+            return obs
         gather = accel.gather_relative if graph.compiled else gather_relative
         rel = gather(np.concatenate([state.pos, state.vel], axis=-1), graph.nb_idx, graph.nb_mask)
         d = p.dim
         rel_pos = rel[..., :d]
-        if p.faults is not None and p.faults.sensing:
+        if noisy:
             rel_pos = F.perturb_relative(p.faults, rel_pos, graph.nb_mask, p.visibility_radius,
                                          _need_rng(rng))
         obs = {"velocity": state.vel,
