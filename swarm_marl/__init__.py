@@ -8,6 +8,7 @@ Quick use::
 """
 
 from swarm_marl.envs.factory import env, parallel_env, raw_env
+from swarm_marl.envs.sb3 import sb3_vec_env
 from swarm_marl.scenarios import get_scenario, make_scenario, scenario_names
 
 from swarm_marl.envs.registration import register_all as _register_all
@@ -17,4 +18,4 @@ __version__ = "0.1.0"
 _register_all()
 
 __all__ = ["__version__", "env", "get_scenario", "make_scenario", "parallel_env", "raw_env",
-           "scenario_names"]
+           "sb3_vec_env", "scenario_names"]

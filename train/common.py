@@ -1,0 +1,426 @@
+"""Shared plumbing of the training scripts: config parsing, run folders, atomic saves, vec envs.
+
+The scripts (:mod:`train.ppo`, :mod:`train.sac`) keep CleanRL's shape: one ``@dataclass`` of
+documented fields, a flat ``main()``, a seeding block, a run name that contains the seed. This
+module holds what they share, so that each script reads top to bottom:
+
+* :func:`parse_args` builds an ``argparse`` parser from a dataclass: one ``--kebab-case``
+  option per field, its help taken from the attribute docstring under the field (what tyro
+  does, without the dependency), booleans as ``--flag/--no-flag``.
+* :func:`make_run` creates ``runs/<scenario>__<algo>__<seed>__<timestamp>/`` with ``tb/``
+  (TensorBoard), ``checkpoints/``, ``config.json`` and, at the end, ``model.zip``.
+* :func:`atomic_save` / :func:`atomic_write_json` write to a temporary file in the same folder
+  then ``os.replace`` it, so a crash never leaves a truncated checkpoint;
+  :class:`AtomicCheckpointCallback` is SB3's ``CheckpointCallback`` made atomic and counted in
+  timesteps.
+* :func:`make_vec_env` builds the native batched VecEnv (:func:`swarm_marl.sb3_vec_env`) or
+  the generic SuperSuit one (:func:`supersuit_vec_env`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import json
+import os
+import tempfile
+import textwrap
+import time
+import types
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from stable_baselines3.common.callbacks import CheckpointCallback
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor
+from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
+
+import swarm_marl
+from swarm_marl.envs.batched import BatchedSwarmEnv
+from swarm_marl.envs.sb3 import sb3_vec_env
+
+__all__ = [
+    "AtomicCheckpointCallback",
+    "CommonArgs",
+    "RunPaths",
+    "SeedableSB3VecEnvWrapper",
+    "atomic_save",
+    "atomic_save_replay_buffer",
+    "atomic_write_json",
+    "config_record",
+    "env_kwargs",
+    "evaluate_returns",
+    "field_docs",
+    "make_run",
+    "make_vec_env",
+    "net_arch",
+    "parse_args",
+    "remaining_timesteps",
+    "sb3_policy",
+    "supersuit_vec_env",
+]
+
+VEC_ENVS = ("native", "supersuit")
+
+
+@dataclass
+class CommonArgs:
+    """Options every training script takes."""
+
+    scenario: str = "aggregation"
+    """registered scenario name (see swarm_marl.scenario_names())"""
+    env_kwargs: str = "{}"
+    """scenario parameters as a JSON object, e.g. '{"n_agents": 10, "max_cycles": 200}'"""
+    num_swarms: int = 8
+    """B, swarms simulated together; the VecEnv has B * n_agents slots (one per agent)"""
+    vec_env: str = "native"
+    """'native' (swarm_marl.sb3_vec_env: batched, fast) or 'supersuit' (generic PettingZoo
+    route: pettingzoo_env_to_vec_env_v1 + concat_vec_envs_v1, B copies, wrapped in VecMonitor)"""
+    seed: int = 1
+    """seed of torch, of the algorithm and of the environments"""
+    total_timesteps: int = 100_000
+    """agent-steps to train for in all (SB3 counts one timestep per slot per step); a resumed
+    run trains the difference between this and the checkpoint's count"""
+    torch_deterministic: bool = True
+    """set torch.backends.cudnn.deterministic (as CleanRL; CPU runs are deterministic anyway)"""
+    device: str = "cpu"
+    """torch device ('cpu', 'cuda', 'auto')"""
+    torch_threads: int = 1
+    """torch.set_num_threads (0: torch's default). One thread is fastest for these small MLPs
+    on CPU, and much faster than the default when other processes share the cores"""
+    net_arch: str = "64,64"
+    """hidden layer sizes of the policy and value networks, comma-separated"""
+    runs_dir: str = "runs"
+    """folder that holds one sub-folder per run"""
+    run_name: str | None = None
+    """run folder name; default '{scenario}__{algo}__{seed}__{timestamp}' (or, with --resume
+    from runs/<name>/checkpoints/, that run's folder)"""
+    checkpoint_freq: int = 50_000
+    """save a checkpoint every this many timesteps (0: never; the final model is always saved)"""
+    tensorboard: bool = True
+    """log to TensorBoard under runs/<name>/tb"""
+    progress_bar: bool = False
+    """show SB3's progress bar (needs tqdm and rich)"""
+    resume: str | None = None
+    """path of a checkpoint .zip to load and continue (reset_num_timesteps=False)"""
+    verbose: int = 1
+    """SB3 verbosity (0: silent, 1: training logs)"""
+
+
+# ---------------------------------------------------------------------------------------------
+# command line from a dataclass
+# ---------------------------------------------------------------------------------------------
+def field_docs(cls: type) -> dict[str, str]:
+    """The attribute docstrings of a dataclass and its bases, ``{field: text}``."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+        except (OSError, TypeError, SyntaxError):
+            continue
+        body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+        for node, nxt in zip(body, body[1:], strict=False):
+            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                    and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                    and isinstance(nxt.value.value, str)):
+                docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def _converter(tp: Any):
+    """``(parse function, is_bool)`` for a field type (int, float, str, bool, ``X | None``)."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        inner = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(inner) != 1:
+            raise TypeError(f"unsupported field type {tp!r}")
+        base, _ = _converter(inner[0])
+        return (lambda s: None if s.lower() in ("none", "") else base(s)), False
+    if tp is bool:
+        return bool, True
+    if tp in (int, float, str):
+        return tp, False
+    raise TypeError(f"unsupported field type {tp!r}")
+
+
+def parse_args(cls: type, argv: list[str] | None = None, description: str | None = None):
+    """Parse ``argv`` (default ``sys.argv[1:]``) into an instance of the dataclass ``cls``.
+
+    Every field ``some_name`` becomes ``--some-name`` (booleans: ``--some-name`` /
+    ``--no-some-name``), with the field default and its attribute docstring as help.
+    """
+    hints = typing.get_type_hints(cls)
+    docs = field_docs(cls)
+    parser = argparse.ArgumentParser(description=description or (cls.__doc__ or "").strip(),
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    for f in dataclasses.fields(cls):
+        conv, is_bool = _converter(hints[f.name])
+        flag = "--" + f.name.replace("_", "-")
+        help_ = docs.get(f.name, " ")
+        if is_bool:
+            parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
+                                default=f.default, help=help_)
+        else:
+            parser.add_argument(flag, dest=f.name, type=conv, default=f.default, help=help_,
+                                metavar=f.name.upper())
+    return cls(**vars(parser.parse_args(argv)))
+
+
+# ---------------------------------------------------------------------------------------------
+# run folders and atomic writes
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class RunPaths:
+    """Where a run writes: ``root/{tb, checkpoints, model.zip, config.json}``."""
+
+    name: str
+    root: Path
+
+    @property
+    def tb(self) -> Path:
+        return self.root / "tb"
+
+    @property
+    def checkpoints(self) -> Path:
+        return self.root / "checkpoints"
+
+    @property
+    def model(self) -> Path:
+        return self.root / "model.zip"
+
+    @property
+    def config(self) -> Path:
+        return self.root / "config.json"
+
+
+def make_run(args: CommonArgs, algo: str) -> RunPaths:
+    """Create the run folder (``{scenario}__{algo}__{seed}__{timestamp}`` unless named).
+
+    With ``args.resume`` pointing into ``<run>/checkpoints/`` of an existing run (a folder
+    holding ``config.json``) and no ``run_name``, the run continues in that folder.
+    """
+    name = args.run_name
+    root = None
+    if name is None and args.resume:
+        ckpt_dir = Path(args.resume).resolve().parent
+        if ckpt_dir.name == "checkpoints" and (ckpt_dir.parent / "config.json").exists():
+            root = ckpt_dir.parent
+            name = root.name
+    if name is None:
+        name = f"{args.scenario}__{algo}__{args.seed}__{int(time.time())}"
+    if root is None:
+        root = Path(args.runs_dir) / name
+    paths = RunPaths(name, root)
+    paths.checkpoints.mkdir(parents=True, exist_ok=True)
+    return paths
+
+
+def _atomic_target(path: Path, write) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+    return path
+
+
+def atomic_save(model, path: str | os.PathLike) -> Path:
+    """``model.save`` to a temporary file next to ``path``, then ``os.replace`` it into place."""
+    return _atomic_target(Path(path), model.save)
+
+
+def atomic_save_replay_buffer(model, path: str | os.PathLike) -> Path:
+    """``model.save_replay_buffer`` written atomically (off-policy algorithms)."""
+    return _atomic_target(Path(path), model.save_replay_buffer)
+
+
+def atomic_write_json(obj: Any, path: str | os.PathLike) -> Path:
+    """Write ``obj`` as indented JSON atomically."""
+    data = (json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n").encode()
+    return _atomic_target(Path(path), lambda fh: fh.write(data))
+
+
+class AtomicCheckpointCallback(CheckpointCallback):
+    """SB3's ``CheckpointCallback``, counted in timesteps and writing each file atomically.
+
+    Args:
+        save_freq_timesteps: save every this many timesteps (rounded to whole VecEnv steps).
+        save_path: folder of the checkpoints (``{name_prefix}_{timesteps}_steps.zip``).
+        num_envs: slots of the VecEnv (one VecEnv step is ``num_envs`` timesteps).
+        name_prefix: file name prefix.
+        save_replay_buffer: also save the replay buffer (``..._replay_buffer_...pkl``).
+    """
+
+    def __init__(self, save_freq_timesteps: int, save_path: str | os.PathLike, num_envs: int,
+                 name_prefix: str = "model", save_replay_buffer: bool = False,
+                 verbose: int = 0) -> None:
+        if save_freq_timesteps < 1:
+            raise ValueError(f"save_freq_timesteps must be >= 1, got {save_freq_timesteps}")
+        super().__init__(max(save_freq_timesteps // num_envs, 1), str(save_path), name_prefix,
+                         save_replay_buffer=save_replay_buffer, verbose=verbose)
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq == 0:
+            path = atomic_save(self.model, self._checkpoint_path(extension="zip"))
+            if self.verbose >= 2:
+                print(f"Saving model checkpoint to {path}")
+            if self.save_replay_buffer and getattr(self.model, "replay_buffer", None) is not None:
+                atomic_save_replay_buffer(self.model,
+                                          self._checkpoint_path("replay_buffer_", extension="pkl"))
+        return True
+
+
+def remaining_timesteps(total: int, done: int) -> int:
+    """Timesteps left to train when ``done`` are already in the model (never negative)."""
+    return max(int(total) - int(done), 0)
+
+
+# ---------------------------------------------------------------------------------------------
+# environments
+# ---------------------------------------------------------------------------------------------
+def env_kwargs(args: CommonArgs) -> dict[str, Any]:
+    """``args.env_kwargs`` parsed from JSON (a clear error naming the option otherwise)."""
+    try:
+        kw = json.loads(args.env_kwargs) if args.env_kwargs else {}
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}: "
+                         f"{exc}") from None
+    if not isinstance(kw, dict):
+        raise ValueError(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
+    return kw
+
+
+def net_arch(text: str) -> list[int]:
+    """``"64,64"`` -> ``[64, 64]`` (hidden sizes, each >= 1)."""
+    try:
+        sizes = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise ValueError(f"--net-arch must be comma-separated integers, got {text!r}") from None
+    if not sizes or min(sizes) < 1:
+        raise ValueError(f"--net-arch must list positive layer sizes, got {text!r}")
+    return sizes
+
+
+class SeedableSB3VecEnvWrapper(SB3VecEnvWrapper):
+    """SuperSuit's SB3 wrapper with a working ``seed()``.
+
+    ``concat_vec_envs_v1(..., base_class="stable_baselines3")`` returns an ``SB3VecEnvWrapper``
+    whose ``seed()`` forwards to ``ConcatVecEnv``, which has none, so ``PPO(seed=...)`` raises
+    ``AttributeError: 'ConcatVecEnv' object has no attribute 'seed'``. Here ``seed(s)`` keeps
+    ``s`` for the next ``reset()``, which seeds copy ``i`` with ``s + i`` (SuperSuit's rule).
+    """
+
+    def __init__(self, venv) -> None:
+        super().__init__(venv)
+        self._next_seed: int | None = None
+
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        self._next_seed = seed
+        return [seed] * self.num_envs
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        # ConcatVecEnv has no get_attr: answer render_mode (read by every VecEnvWrapper)
+        if attr_name == "render_mode":
+            return [self.render_mode] * self.num_envs
+        return super().get_attr(attr_name, indices)
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        seed = self._next_seed if seed is None else seed
+        self._next_seed = None
+        observations, self.reset_infos = self.venv.reset(seed=seed, options=options)
+        return observations
+
+
+def supersuit_vec_env(scenario: str, num_copies: int, seed: int | None = None,
+                      monitor: bool = True, **kwargs: Any) -> VecEnv:
+    """The generic route: the PettingZoo env through SuperSuit, ``num_copies`` swarms.
+
+    ``pettingzoo_env_to_vec_env_v1(swarm_marl.parallel_env(scenario, **kwargs))`` then
+    ``concat_vec_envs_v1(num_copies, num_cpus=1)``, wrapped as :class:`SeedableSB3VecEnvWrapper`
+    (so ``PPO(seed=...)`` works) and, when ``monitor``, in ``VecMonitor`` (SuperSuit adds no
+    ``"episode"`` infos). Note that SuperSuit sets no ``"TimeLimit.truncated"``, so SB3 does
+    not bootstrap at ``max_cycles`` on this route.
+    """
+    import supersuit as ss
+
+    venv = ss.pettingzoo_env_to_vec_env_v1(swarm_marl.parallel_env(scenario, **kwargs))
+    venv = SeedableSB3VecEnvWrapper(ss.concat_vec_envs_v1(venv, num_copies, num_cpus=1,
+                                                          base_class="gymnasium"))
+    if seed is not None:
+        venv.seed(seed)
+    return VecMonitor(venv) if monitor else venv
+
+
+def make_vec_env(args: CommonArgs) -> VecEnv:
+    """The training VecEnv for ``args`` (``--vec-env native`` or ``supersuit``)."""
+    if args.vec_env not in VEC_ENVS:
+        raise ValueError(f"--vec-env must be one of {list(VEC_ENVS)}, got {args.vec_env!r}")
+    if args.scenario not in swarm_marl.scenario_names():
+        raise ValueError(f"--scenario must be one of {swarm_marl.scenario_names()}, got "
+                         f"{args.scenario!r}")
+    kw = env_kwargs(args)
+    if args.vec_env == "native":
+        return sb3_vec_env(args.scenario, num_swarms=args.num_swarms, seed=args.seed, **kw)
+    return supersuit_vec_env(args.scenario, args.num_swarms, seed=args.seed, **kw)
+
+
+def evaluate_returns(policy: Callable[[np.ndarray], np.ndarray], scenario: str,
+                     seeds: Sequence[int], num_swarms: int = 8,
+                     **scenario_kwargs: Any) -> np.ndarray:
+    """Mean per-agent return of one episode of each of ``num_swarms`` swarms, per seed.
+
+    Args:
+        policy: maps observations ``(M, obs_dim)`` to actions ``(M, dim)`` in ``[-1, 1]``.
+        scenario: registered scenario name.
+        seeds: evaluation seeds; seed ``s`` runs ``BatchedSwarmEnv(seed=s)``, so the starts are
+            the same for every policy evaluated on ``s``.
+        num_swarms: swarms per seed.
+        **scenario_kwargs: scenario parameters.
+
+    Returns:
+        ``(len(seeds),)`` mean over agents and swarms of the first-episode return.
+    """
+    out = []
+    for s in seeds:
+        env = BatchedSwarmEnv(scenario, num_swarms=num_swarms, seed=int(s), **scenario_kwargs)
+        obs, _ = env.reset()
+        b, n = env.num_swarms, env.n_agents
+        ret = np.zeros((b, n))
+        running = np.ones(b, bool)
+        while running.any():
+            act = np.asarray(policy(obs.reshape(b * n, -1)), dtype=float).reshape(b, n, -1)
+            step = env.step(act)
+            ret += step.reward * running[:, None]
+            running &= ~step.done
+            obs = step.obs
+        out.append(ret.mean())
+    return np.asarray(out)
+
+
+def sb3_policy(model, deterministic: bool = True) -> Callable[[np.ndarray], np.ndarray]:
+    """An SB3 model as a ``policy(obs) -> actions`` function (actions clipped to [-1, 1])."""
+    def act(obs: np.ndarray) -> np.ndarray:
+        return np.clip(model.predict(obs, deterministic=deterministic)[0], -1.0, 1.0)
+
+    return act
+
+
+def config_record(args: CommonArgs, algo: str, paths: RunPaths, **extra: Any) -> dict[str, Any]:
+    """What ``config.json`` holds: the parsed args plus run facts."""
+    return {"algo": algo, "run_name": paths.name, "args": dataclasses.asdict(args),
+            "env_kwargs": env_kwargs(args), "swarm_marl_version": swarm_marl.__version__,
+            "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **extra}

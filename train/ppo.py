@@ -1,0 +1,119 @@
+"""PPO (Stable-Baselines3) on a swarm scenario, one policy shared by all agents.
+
+Usage::
+
+    python -m train.ppo --scenario aggregation --total-timesteps 100000 --seed 1 \\
+        --num-swarms 8 --env-kwargs '{"n_agents": 10}'
+    python -m train.ppo --resume runs/<name>/checkpoints/ppo_50000_steps.zip \
+        --total-timesteps 200000
+    python -m train.ppo --help
+
+Writes ``runs/{scenario}__ppo__{seed}__{timestamp}/``: ``config.json``, TensorBoard logs in
+``tb/``, atomic checkpoints in ``checkpoints/`` and the final ``model.zip``. SB3 counts one
+timestep per agent per step (each agent is a VecEnv slot), so ``--total-timesteps`` is in
+agent-steps and one PPO rollout holds ``n_steps * num_swarms * n_agents`` of them.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+
+import torch
+from stable_baselines3 import PPO
+
+from train.common import (
+    AtomicCheckpointCallback,
+    CommonArgs,
+    atomic_save,
+    atomic_write_json,
+    config_record,
+    make_run,
+    make_vec_env,
+    net_arch,
+    parse_args,
+    remaining_timesteps,
+)
+
+__all__ = ["Args", "main"]
+
+ALGO = "ppo"
+
+
+@dataclass
+class Args(CommonArgs):
+    """PPO on a swarm scenario (Stable-Baselines3, parameter sharing across agents)."""
+
+    learning_rate: float = 3e-4
+    """Adam learning rate"""
+    n_steps: int = 128
+    """VecEnv steps per rollout (the rollout has n_steps * num_envs timesteps)"""
+    batch_size: int = 256
+    """minibatch size (timesteps)"""
+    n_epochs: int = 10
+    """passes over each rollout"""
+    gamma: float = 0.99
+    """discount factor"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    clip_range: float = 0.2
+    """PPO clipping parameter"""
+    ent_coef: float = 0.0
+    """entropy bonus coefficient"""
+    vf_coef: float = 0.5
+    """value loss coefficient"""
+    max_grad_norm: float = 0.5
+    """gradient clipping norm"""
+    target_kl: float | None = None
+    """stop an update early when the approximate KL exceeds this (None: never)"""
+    log_std_init: float = 0.0
+    """initial log standard deviation of the Gaussian policy"""
+
+
+def main(argv: list[str] | None = None) -> PPO:
+    args = parse_args(Args, argv)
+
+    # seeding: torch here, numpy through the env seed, the rest through PPO(seed=...)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    if args.torch_threads > 0:
+        torch.set_num_threads(args.torch_threads)
+
+    venv = make_vec_env(args)  # validates the scenario and its parameters first
+    paths = make_run(args, ALGO)
+    tb = str(paths.tb) if args.tensorboard else None
+    if args.resume:
+        model = PPO.load(args.resume, env=venv, device=args.device, tensorboard_log=tb)
+        # a new seed so the resumed run does not replay the first episodes
+        model.set_random_seed(args.seed + model.num_timesteps)
+    else:
+        model = PPO("MlpPolicy", venv, learning_rate=args.learning_rate, n_steps=args.n_steps,
+                    batch_size=args.batch_size, n_epochs=args.n_epochs, gamma=args.gamma,
+                    gae_lambda=args.gae_lambda, clip_range=args.clip_range,
+                    ent_coef=args.ent_coef, vf_coef=args.vf_coef,
+                    max_grad_norm=args.max_grad_norm, target_kl=args.target_kl,
+                    policy_kwargs={"net_arch": net_arch(args.net_arch),
+                                   "log_std_init": args.log_std_init},
+                    tensorboard_log=tb, seed=args.seed, device=args.device,
+                    verbose=args.verbose)
+    atomic_write_json(config_record(args, ALGO, paths, num_envs=venv.num_envs,
+                                    resumed_from=args.resume,
+                                    start_timesteps=model.num_timesteps), paths.config)
+
+    callbacks = []
+    if args.checkpoint_freq > 0:
+        callbacks.append(AtomicCheckpointCallback(args.checkpoint_freq, paths.checkpoints,
+                                                  venv.num_envs, name_prefix=ALGO))
+    steps = remaining_timesteps(args.total_timesteps, model.num_timesteps)
+    if steps > 0:
+        model.learn(total_timesteps=steps, callback=callbacks, tb_log_name=ALGO,
+                    reset_num_timesteps=not args.resume, progress_bar=args.progress_bar)
+    atomic_save(model, paths.model)
+    venv.close()
+    if args.verbose:
+        print(f"saved {paths.model} ({model.num_timesteps} timesteps)")
+    return model
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,140 @@
+"""SAC (Stable-Baselines3) on a swarm scenario, one policy shared by all agents.
+
+SAC's tanh-squashed Gaussian suits the saturated actuators of the thesis (actions live in
+``[-1, 1]`` and the good ones often sit on the boundary). Usage::
+
+    python -m train.sac --scenario aggregation --total-timesteps 200000 --seed 1 \\
+        --num-swarms 4 --env-kwargs '{"n_agents": 10}'
+    python -m train.sac --resume runs/<name>/checkpoints/sac_100000_steps.zip \\
+        --total-timesteps 400000   # also reloads sac_replay_buffer_100000_steps.pkl if saved
+
+Writes ``runs/{scenario}__sac__{seed}__{timestamp}/`` like :mod:`train.ppo`. SB3 counts one
+timestep per agent per step; with ``train_freq=1`` and ``gradient_steps=1`` SAC takes one
+gradient step per VecEnv step, i.e. per ``num_swarms * n_agents`` timesteps (raise
+``--gradient-steps`` for a higher replay ratio).
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from stable_baselines3 import SAC
+
+from train.common import (
+    AtomicCheckpointCallback,
+    CommonArgs,
+    atomic_save,
+    atomic_write_json,
+    config_record,
+    make_run,
+    make_vec_env,
+    net_arch,
+    parse_args,
+    remaining_timesteps,
+)
+
+__all__ = ["Args", "main", "replay_buffer_path"]
+
+ALGO = "sac"
+
+
+@dataclass
+class Args(CommonArgs):
+    """SAC on a swarm scenario (Stable-Baselines3, parameter sharing across agents)."""
+
+    num_swarms: int = 4
+    """B, swarms simulated together; the VecEnv has B * n_agents slots (one per agent)"""
+    net_arch: str = "256,256"
+    """hidden layer sizes of the actor and critics, comma-separated"""
+    learning_rate: float = 3e-4
+    """Adam learning rate (actor, critics, entropy coefficient)"""
+    buffer_size: int = 300_000
+    """replay buffer capacity (timesteps)"""
+    learning_starts: int = 10_000
+    """timesteps of random actions before learning starts"""
+    batch_size: int = 256
+    """minibatch size"""
+    tau: float = 0.005
+    """target network soft-update coefficient"""
+    gamma: float = 0.99
+    """discount factor"""
+    train_freq: int = 1
+    """update the model every this many VecEnv steps"""
+    gradient_steps: int = 1
+    """gradient steps per update (-1: as many as timesteps collected)"""
+    ent_coef: str = "auto"
+    """entropy coefficient: a number, 'auto' or 'auto_<init>' (learned)"""
+    save_replay_buffer: bool = False
+    """save the replay buffer with each checkpoint (big), so --resume restores it"""
+
+
+def replay_buffer_path(checkpoint: str | Path) -> Path:
+    """Where :class:`~train.common.AtomicCheckpointCallback` put the buffer of ``checkpoint``
+    (``sac_N_steps.zip`` -> ``sac_replay_buffer_N_steps.pkl``)."""
+    p = Path(checkpoint)
+    prefix, _, rest = p.stem.partition("_")
+    return p.with_name(f"{prefix}_replay_buffer_{rest}.pkl")
+
+
+def _ent_coef(text: str) -> str | float:
+    if text == "auto" or text.startswith("auto_"):
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"--ent-coef must be a number, 'auto' or 'auto_<init>', got "
+                         f"{text!r}") from None
+
+
+def main(argv: list[str] | None = None) -> SAC:
+    args = parse_args(Args, argv)
+
+    # seeding: torch here, numpy through the env seed, the rest through SAC(seed=...)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    if args.torch_threads > 0:
+        torch.set_num_threads(args.torch_threads)
+
+    venv = make_vec_env(args)  # validates the scenario and its parameters first
+    paths = make_run(args, ALGO)
+    tb = str(paths.tb) if args.tensorboard else None
+    if args.resume:
+        model = SAC.load(args.resume, env=venv, device=args.device, tensorboard_log=tb)
+        buffer = replay_buffer_path(args.resume)
+        if buffer.exists():
+            model.load_replay_buffer(buffer)
+        model.set_random_seed(args.seed + model.num_timesteps)
+    else:
+        model = SAC("MlpPolicy", venv, learning_rate=args.learning_rate,
+                    buffer_size=args.buffer_size, learning_starts=args.learning_starts,
+                    batch_size=args.batch_size, tau=args.tau, gamma=args.gamma,
+                    train_freq=args.train_freq, gradient_steps=args.gradient_steps,
+                    ent_coef=_ent_coef(args.ent_coef),
+                    policy_kwargs={"net_arch": net_arch(args.net_arch)},
+                    tensorboard_log=tb, seed=args.seed, device=args.device,
+                    verbose=args.verbose)
+    atomic_write_json(config_record(args, ALGO, paths, num_envs=venv.num_envs,
+                                    resumed_from=args.resume,
+                                    start_timesteps=model.num_timesteps), paths.config)
+
+    callbacks = []
+    if args.checkpoint_freq > 0:
+        callbacks.append(AtomicCheckpointCallback(args.checkpoint_freq, paths.checkpoints,
+                                                  venv.num_envs, name_prefix=ALGO,
+                                                  save_replay_buffer=args.save_replay_buffer))
+    steps = remaining_timesteps(args.total_timesteps, model.num_timesteps)
+    if steps > 0:
+        model.learn(total_timesteps=steps, callback=callbacks, tb_log_name=ALGO,
+                    reset_num_timesteps=not args.resume, progress_bar=args.progress_bar)
+    atomic_save(model, paths.model)
+    venv.close()
+    if args.verbose:
+        print(f"saved {paths.model} ({model.num_timesteps} timesteps)")
+    return model
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
