@@ -33,7 +33,7 @@ CELL_LIST_MIN_N = 512
 PARALLEL_MIN_PAIRS = 1 << 16
 
 try:  # the optional compiled backend
-    import numba
+    import numba  # noqa: F401  (availability check)
     from numba import njit, prange
 
     AVAILABLE = True
@@ -362,23 +362,34 @@ if AVAILABLE:
 
 if AVAILABLE:
 
-    @njit(cache=True)
-    def _fill_common_obs(pos, vel, idx, mask, degree, flat, o_vel, o_cnt, o_pos, o_rvel, o_mask):
-        b, n, k = idx.shape
+    @njit(cache=True, inline="always")
+    def _fill_one(bb, pos, vel, idx, mask, degree, flat, o_vel, o_cnt, o_pos, o_rvel, o_mask):
+        n, k = idx.shape[1], idx.shape[2]
         d = pos.shape[2]
-        for bb in range(b):
-            for i in range(n):
-                row = flat[bb, i]
+        for i in range(n):
+            row = flat[bb, i]
+            for c in range(d):
+                row[o_vel + c] = vel[bb, i, c]
+            row[o_cnt] = degree[bb, i]
+            for s in range(k):
+                j = idx[bb, i, s]
+                w = 1.0 if mask[bb, i, s] else 0.0
+                row[o_mask + s] = w
                 for c in range(d):
-                    row[o_vel + c] = vel[bb, i, c]
-                row[o_cnt] = degree[bb, i]
-                for s in range(k):
-                    j = idx[bb, i, s]
-                    w = 1.0 if mask[bb, i, s] else 0.0
-                    row[o_mask + s] = w
-                    for c in range(d):
-                        row[o_pos + s * d + c] = (pos[bb, j, c] - pos[bb, i, c]) * w
-                        row[o_rvel + s * d + c] = (vel[bb, j, c] - vel[bb, i, c]) * w
+                    row[o_pos + s * d + c] = (pos[bb, j, c] - pos[bb, i, c]) * w
+                    row[o_rvel + s * d + c] = (vel[bb, j, c] - vel[bb, i, c]) * w
+
+    @njit(cache=True, parallel=True)
+    def _fill_common_obs_parallel(pos, vel, idx, mask, degree, flat, o_vel, o_cnt, o_pos, o_rvel,
+                                  o_mask):
+        for bb in prange(idx.shape[0]):
+            _fill_one(bb, pos, vel, idx, mask, degree, flat, o_vel, o_cnt, o_pos, o_rvel, o_mask)
+
+    @njit(cache=True)
+    def _fill_common_obs_serial(pos, vel, idx, mask, degree, flat, o_vel, o_cnt, o_pos, o_rvel,
+                                o_mask):
+        for bb in range(idx.shape[0]):
+            _fill_one(bb, pos, vel, idx, mask, degree, flat, o_vel, o_cnt, o_pos, o_rvel, o_mask)
 
 
 def fill_common_obs(pos, vel, idx, mask, degree, flat, o_vel, o_cnt, o_pos, o_rvel, o_mask) -> None:
@@ -386,15 +397,17 @@ def fill_common_obs(pos, vel, idx, mask, degree, flat, o_vel, o_cnt, o_pos, o_rv
 
     Same values as the numpy path: ``x_j - x_i`` etc. in float64, then rounded to float32.
     """
-    _fill_common_obs(np.ascontiguousarray(pos, np.float64), np.ascontiguousarray(vel, np.float64),
-                     idx, mask, degree, flat, o_vel, o_cnt, o_pos, o_rvel, o_mask)
+    fn = _fill_common_obs_parallel if flat.size >= PARALLEL_MIN_PAIRS else _fill_common_obs_serial
+    fn(np.ascontiguousarray(pos, np.float64), np.ascontiguousarray(vel, np.float64),
+       idx, mask, degree, flat, o_vel, o_cnt, o_pos, o_rvel, o_mask)
 
 
 def gather_relative(values: np.ndarray, idx: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """Compiled :func:`swarm_marl.core.neighbors.gather_relative` (same values, bit for bit)."""
     values = np.ascontiguousarray(values, dtype=np.float64)
     out = np.empty(idx.shape + (values.shape[-1],))
-    _gather_relative_serial(values, idx, mask, out)
+    big = idx.size * values.shape[-1] >= PARALLEL_MIN_PAIRS
+    (_gather_relative_parallel if big else _gather_relative_serial)(values, idx, mask, out)
     return out
 
 
