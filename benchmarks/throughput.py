@@ -158,43 +158,55 @@ def run_vmas(quick: bool) -> list[dict]:
     return out
 
 
-def floor_step_factory(b: int, n: int):
-    """The bare all-pairs numpy step (float64), in place, with preallocated buffers."""
+def floor_step_factory(b: int, n: int, chunk_pairs: int = 1 << 16):
+    """The bare all-pairs numpy step (float64), in place, with preallocated buffers.
+
+    As in the peers' reference floor, the batch is processed in chunks of about ``chunk_pairs``
+    pairs so the (cb, n, n) temporaries stay in the L2 cache.
+    """
     r2, k_rep, sig2, k_att, u_max, dt = 3.0**2, 2.0, 1.0, 0.5, 1.0, 0.05
     rng = np.random.default_rng(0)
     x = rng.uniform(-3, 3, (b, n, 2))
     acts = rng.uniform(-1, 1, (4, b, n, 2))
-    dx = np.empty((b, n, n))
+    cb = max(1, min(b, chunk_pairs // (n * n)))
+    dx = np.empty((cb, n, n))
     dy = np.empty_like(dx)
     d2 = np.empty_like(dx)
     w = np.empty_like(dx)
-    m = np.empty((b, n, n), bool)
-    u = np.empty((b, n, 2))
-    nrm = np.empty((b, n))
+    m = np.empty((cb, n, n), bool)
+    u = np.empty((cb, n, 2))
+    nrm = np.empty((cb, n))
+
+    def chunk(xc, ac):
+        c = xc.shape[0]
+        dxc, dyc, d2c, wc, mc, uc, nc = dx[:c], dy[:c], d2[:c], w[:c], m[:c], u[:c], nrm[:c]
+        px, py = xc[..., 0], xc[..., 1]
+        np.subtract(px[:, :, None], px[:, None, :], out=dxc)
+        np.subtract(py[:, :, None], py[:, None, :], out=dyc)
+        np.multiply(dxc, dxc, out=d2c)
+        np.multiply(dyc, dyc, out=wc)
+        np.add(d2c, wc, out=d2c)
+        np.less_equal(d2c, r2, out=mc)
+        np.multiply(d2c, -1.0 / sig2, out=wc)
+        np.maximum(wc, -60.0, out=wc)
+        np.exp(wc, out=wc)
+        np.multiply(wc, k_rep, out=wc)
+        np.subtract(wc, k_att, out=wc)
+        np.multiply(wc, mc, out=wc)
+        uc[...] = ac
+        uc[..., 0] += np.einsum("bij,bij->bi", wc, dxc)
+        uc[..., 1] += np.einsum("bij,bij->bi", wc, dyc)
+        np.einsum("bik,bik->bi", uc, uc, out=nc)
+        np.sqrt(nc, out=nc)
+        np.maximum(nc, 1e-12, out=nc)
+        np.minimum(1.0, u_max / nc, out=nc)
+        np.multiply(uc, nc[..., None], out=uc)
+        xc += dt * uc
 
     def step(k):
-        px, py = x[..., 0], x[..., 1]
-        np.subtract(px[:, :, None], px[:, None, :], out=dx)
-        np.subtract(py[:, :, None], py[:, None, :], out=dy)
-        np.multiply(dx, dx, out=d2)
-        np.multiply(dy, dy, out=w)
-        d2 += w
-        np.less_equal(d2, r2, out=m)
-        np.multiply(d2, -1.0 / sig2, out=w)
-        np.maximum(w, -60.0, out=w)
-        np.exp(w, out=w)
-        w *= k_rep
-        w -= k_att
-        w *= m
-        u[...] = acts[k % 4]
-        u[..., 0] += np.einsum("bij,bij->bi", w, dx)
-        u[..., 1] += np.einsum("bij,bij->bi", w, dy)
-        np.einsum("bik,bik->bi", u, u, out=nrm)
-        np.sqrt(nrm, out=nrm)
-        np.maximum(nrm, 1e-12, out=nrm)
-        np.minimum(1.0, u_max / nrm, out=nrm)
-        u *= nrm[..., None]
-        x[...] += dt * u
+        a = acts[k % 4]
+        for s in range(0, b, cb):
+            chunk(x[s:s + cb], a[s:s + cb])
 
     return step
 

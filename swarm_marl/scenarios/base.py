@@ -61,6 +61,9 @@ __all__ = [
 #: default number of neighbour slots is ``min(n_agents - 1, MAX_NEIGHBORS_CAP)``.
 MAX_NEIGHBORS_CAP = 16
 
+#: ``compute_lambda2=None`` reports λ2 for swarms up to this size
+LAMBDA2_AUTO_MAX_N = 1000
+
 
 # ---------------------------------------------------------------------------------------------
 # parameters
@@ -88,7 +91,9 @@ class ScenarioParams:
         connected_start: resample starting positions until the proximity graph is connected
             (up to ``max_init_tries`` times, then a clear error).
         max_init_tries: resampling budget for ``connected_start`` (>= 1).
-        compute_lambda2: report λ2 in the metrics (a dense eigen-decomposition per step).
+        compute_lambda2: report λ2 in the metrics (an eigen-decomposition per step: dense up to
+            400 robots, sparse Lanczos above); ``None`` (default) means on for
+            ``n_agents <= LAMBDA2_AUTO_MAX_N`` (1000) and off above.
         faults: robot failures, sensing and actuation noise: a
             :class:`~swarm_marl.core.faults.FaultModel`, a dict of its fields, or ``None``.
     """
@@ -107,7 +112,7 @@ class ScenarioParams:
     init_spread: float | None = None
     connected_start: bool = True
     max_init_tries: int = 100
-    compute_lambda2: bool = True
+    compute_lambda2: bool | None = None
     faults: Any = None
 
     #: reward terms of the scenario and their default weights
@@ -137,8 +142,10 @@ class ScenarioParams:
         if not isinstance(self.connected_start, (bool, np.bool_)):
             raise ValueError(f"connected_start must be a bool, got {self.connected_start!r}")
         s("max_init_tries", check_int("max_init_tries", self.max_init_tries, low=1))
-        if not isinstance(self.compute_lambda2, (bool, np.bool_)):
-            raise ValueError(f"compute_lambda2 must be a bool, got {self.compute_lambda2!r}")
+        if self.compute_lambda2 is None:
+            s("compute_lambda2", n <= LAMBDA2_AUTO_MAX_N)
+        elif not isinstance(self.compute_lambda2, (bool, np.bool_)):
+            raise ValueError(f"compute_lambda2 must be a bool or None, got {self.compute_lambda2!r}")
         s("faults", make_fault_model(self.faults))
         if self.faults is not None:
             self.faults.check_n(n)
@@ -176,6 +183,9 @@ class ScenarioParams:
         if ("n_agents" in changes and "max_neighbors" not in changes
                 and self.max_neighbors == min(self.n_agents - 1, MAX_NEIGHBORS_CAP)):
             changes = dict(changes, max_neighbors=None)
+        if ("n_agents" in changes and "compute_lambda2" not in changes
+                and self.compute_lambda2 == (self.n_agents <= LAMBDA2_AUTO_MAX_N)):
+            changes = dict(changes, compute_lambda2=None)
         return dataclasses.replace(self, **changes)
 
     @classmethod
@@ -408,8 +418,7 @@ class Scenario:
         if not p.connected_start or n == 1:
             return pos
         for _ in range(p.max_init_tries):
-            adj = proximity_adjacency(pairwise_distances(pos), p.visibility_radius)
-            bad = connected_components(adj)[0] != 1
+            bad = self._component_counts(pos) != 1
             if not bad.any():
                 return pos
             pos[bad] = rng.uniform(-s, s, size=(int(bad.sum()), n, d))
@@ -417,6 +426,15 @@ class Scenario:
             f"could not sample a connected start in max_init_tries={p.max_init_tries} tries "
             f"with init_spread={s:.3g} and visibility_radius={p.visibility_radius:g}: lower "
             "init_spread, raise visibility_radius or max_init_tries, or set connected_start=False")
+
+    def _component_counts(self, pos: np.ndarray) -> np.ndarray:
+        """Connected components of the proximity graph of ``pos`` ``(B,)`` (no O(N²) memory
+        on the compiled path)."""
+        r = self.params.visibility_radius
+        if accel.enabled():
+            alive = np.ones(pos.shape[:2], bool)
+            return accel.perceive(pos, alive, r, 0, 0.0)["components"]
+        return connected_components(proximity_adjacency(pairwise_distances(pos), r))[0]
 
     def initial_extras(self, rng: np.random.Generator, batch: int, pos: np.ndarray) -> dict[str, np.ndarray]:
         """Scenario-specific state at reset (e.g. goals, path progress)."""
