@@ -99,7 +99,7 @@ def rollouts(scenario: str, policies: list[str], seed: int, env_kwargs: dict) ->
         act = pol.build(env, seed)
         traj, radius, mind = [env.positions], [], []
         while env.agents:
-            obs, _, _, _, infos = env.step(act(obs))
+            obs, _, _, _, infos = env.step(act({a: obs[a] for a in env.agents}))  # failed robots leave env.agents
             traj.append(env.positions)
             m = next(iter(infos.values()))["metrics"]
             radius.append(m["radius_max"])
@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", default="aggregation", choices=swarm_marl.scenario_names())
     ap.add_argument("--algo", default="ppo", choices=["ppo", "sac"])
-    ap.add_argument("--total-timesteps", type=int, default=600_000,
+    ap.add_argument("--total-timesteps", type=int, default=2_000_000,
                     help="training budget in agent-steps (default: about 10 min on 2 cores)")
     ap.add_argument("--n-agents", type=int, default=10)
     ap.add_argument("--num-swarms", type=int, default=16)

@@ -118,7 +118,7 @@ def run_episode(scenario: str, policy: PolicySpec, seed: int, env_kwargs: dict) 
     rows: list[dict] = []
     effort = []
     while env.agents:
-        obs, rewards, _, _, infos = env.step(act(obs))
+        obs, rewards, _, _, infos = env.step(act({a: obs[a] for a in env.agents}))  # failed robots leave env.agents
         for a, r in rewards.items():
             ret[env._index[a]] += r
         info = next(iter(infos.values()))
