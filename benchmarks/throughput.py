@@ -268,7 +268,8 @@ def main(argv: list[str] | None = None) -> dict:
     info = {"python": platform.python_version(), "machine": platform.machine(),
             "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
             "numpy": np.__version__, "argv": sys.argv[1:] if argv is None else argv}
-    print(f"machine: {info['cpus']} CPUs, {info['processor']}, Python {info['python']}, numpy {info['numpy']}")
+    print(f"machine: {info['cpus']} CPUs, {info['processor']}, Python {info['python']}, "
+          f"numpy {info['numpy']}")
     print(table(results))
     if args.json:
         with open(args.json, "w") as f:

@@ -8,10 +8,9 @@ Quick use::
 """
 
 from swarm_marl.envs.factory import env, parallel_env, raw_env
+from swarm_marl.envs.registration import register_all as _register_all
 from swarm_marl.envs.sb3 import sb3_vec_env
 from swarm_marl.scenarios import get_scenario, make_scenario, scenario_names
-
-from swarm_marl.envs.registration import register_all as _register_all
 
 __version__ = "0.1.0"
 

@@ -23,7 +23,8 @@ def tiny_model(tmp_path_factory):
 
 
 def test_evaluate_round_trip_on_a_saved_model(tiny_model, tmp_path):
-    out = evaluate.main(["--scenario", "aggregation", "--policies", f"random,local_aggregation,ppo:{tiny_model}",
+    out = evaluate.main(["--scenario", "aggregation", "--policies",
+                         f"random,local_aggregation,ppo:{tiny_model}",
                          "--seeds", "3", "--n-agents", "4", "--max-cycles", "30",
                          "--env-kwargs", '{"max_neighbors": 3}', "--out", str(tmp_path), "--no-progress"])
     labels = [r["policy"] for r in out["summary"]]

@@ -34,7 +34,7 @@ __all__ = ["main", "applicable_baselines"]
 #: columns of the report table, in order (those a scenario does not report are dropped)
 COLUMNS = ["return", "radius_final", "e_norm_final", "bound_3_3_2", "within_bound",
            "min_distance", "collisions", "connected_frac", "lambda2_mean", "effort",
-           "converge_steps", "min_clearance", "contacts", "time_to_goal", "cross_track",
+           "converge_steps", "min_clearance", "contacts", "reached_goal", "time_to_goal", "cross_track",
            "along_track", "consensus_error"]
 
 
@@ -99,7 +99,7 @@ def rollouts(scenario: str, policies: list[str], seed: int, env_kwargs: dict) ->
         act = pol.build(env, seed)
         traj, radius, mind = [env.positions], [], []
         while env.agents:
-            obs, _, _, _, infos = env.step(act({a: obs[a] for a in env.agents}))  # failed robots leave env.agents
+            obs, _, _, _, infos = env.step(act({a: obs[a] for a in env.agents}))
             traj.append(env.positions)
             m = next(iter(infos.values()))["metrics"]
             radius.append(m["radius_max"])

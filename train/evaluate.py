@@ -25,7 +25,8 @@ Metrics per episode (means over seeds in the table):
 ``connected_frac``     share of steps with a connected proximity graph; ``lambda2_mean`` mean λ2
 ``effort``             mean ||v||²/k² over robots and steps
 ``converge_steps``     steps until ``radius_max`` enters and stays within 5 % of its final value
-``min_clearance``, ``contacts``, ``time_to_goal``           (obstacle scenarios)
+``min_clearance``, ``contacts``, ``reached_goal`` (share of seeds), ``time_to_goal``
+                       (steps, over the seeds that reached it)              (obstacle scenarios)
 ``cross_track``, ``along_track``                            mean |y1|, |s1| (path following)
 ``consensus_error``                                         final, when the scenario reports it
 =====================  ========================================================================
@@ -118,7 +119,7 @@ def run_episode(scenario: str, policy: PolicySpec, seed: int, env_kwargs: dict) 
     rows: list[dict] = []
     effort = []
     while env.agents:
-        obs, rewards, _, _, infos = env.step(act({a: obs[a] for a in env.agents}))  # failed robots leave env.agents
+        obs, rewards, _, _, infos = env.step(act({a: obs[a] for a in env.agents}))
         for a, r in rewards.items():
             ret[env._index[a]] += r
         info = next(iter(infos.values()))
@@ -162,8 +163,11 @@ def _episode_metrics(env, rows: list[dict], effort: list[float]) -> dict[str, fl
                            ("along_track_error", "along_track", lambda v: np.mean(np.abs(v)))):
         if key in col:
             out[name] = float(how(col[key]))
-    if "time_to_goal" in col:
-        out["time_to_goal"] = col["time_to_goal"][-1]
+    if "time_to_goal" in col:  # -1 until the barycenter enters the goal region
+        t_goal = col["time_to_goal"][-1]
+        out["reached_goal"] = float(t_goal >= 0)
+        if t_goal >= 0:
+            out["time_to_goal"] = t_goal
     if "consensus_error" in col:
         out["consensus_error"] = col["consensus_error"][-1]
     return {k: float(v) for k, v in out.items()}

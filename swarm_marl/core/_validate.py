@@ -89,4 +89,6 @@ def _interval(low, high, low_open, high_open) -> str:
         return ""
     lo = "-inf" if low is None else f"{low:g}"
     hi = "inf" if high is None else f"{high:g}"
-    return f" in {'(' if low_open or low is None else '['}{lo}, {hi}{')' if high_open or high is None else ']'}"
+    left = "(" if low_open or low is None else "["
+    right = ")" if high_open or high is None else "]"
+    return f" in {left}{lo}, {hi}{right}"

@@ -1,5 +1,11 @@
 """Scenarios: one file each, registered by name (see :mod:`swarm_marl.scenarios.base`)."""
 
+from swarm_marl.scenarios import (
+    aggregation,  # noqa: F401  (registers the scenario)
+    obstacles,  # noqa: F401  (registers the scenario)
+    path_following,  # noqa: F401  (registers the scenario)
+    rendezvous,  # noqa: F401  (registers the scenario)
+)
 from swarm_marl.scenarios.base import (
     MAX_NEIGHBORS_CAP,
     ObservationLayout,
@@ -10,10 +16,6 @@ from swarm_marl.scenarios.base import (
     SwarmState,
 )
 from swarm_marl.scenarios.registry import get_scenario, register, scenario_names
-from swarm_marl.scenarios import aggregation  # noqa: F401  (registers the scenario)
-from swarm_marl.scenarios import obstacles  # noqa: F401  (registers the scenario)
-from swarm_marl.scenarios import path_following  # noqa: F401  (registers the scenario)
-from swarm_marl.scenarios import rendezvous  # noqa: F401  (registers the scenario)
 
 __all__ = [
     "MAX_NEIGHBORS_CAP",

@@ -60,8 +60,8 @@ All :class:`~swarm_marl.scenarios.base.ScenarioParams` fields (``n_agents=10``, 
 ``visibility_radius=3``, ``max_speed=1``, ``dt=0.05``, ``max_cycles=500``, ``max_neighbors``,
 ``saturation="norm"``, ``interaction`` (exponential a=0.5, b=2, c=1: δ≈1.177, β≈0.858),
 ``reward_weights``, ``collision_distance=0.25``, ``init_spread``, ``connected_start=True``,
-``max_init_tries=100``, ``compute_lambda2`` (default: on up to 1000 robots)), plus the adapter's ``render_mode`` and
-``obs_mode``.
+``max_init_tries=100``, ``compute_lambda2`` (default: on up to 1000 robots), ``faults``), plus
+the adapter's ``render_mode``, ``obs_mode`` and ``out_of_bounds``.
 
 Version history
 ---------------

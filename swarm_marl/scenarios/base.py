@@ -34,15 +34,15 @@ from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
-from swarm_marl.core import rewards as R
-from swarm_marl.core._validate import check_choice, check_int, check_real
 from swarm_marl.core import accel
 from swarm_marl.core import faults as F
+from swarm_marl.core import rewards as R
+from swarm_marl.core._validate import check_choice, check_int, check_real
 from swarm_marl.core.context import LocalGraph
 from swarm_marl.core.faults import make_fault_model
-from swarm_marl.core.graphs import connected_components, proximity_adjacency
 from swarm_marl.core.geometry import pairwise_distances
-from swarm_marl.core.interactions import Interaction, make_interaction
+from swarm_marl.core.graphs import connected_components, proximity_adjacency
+from swarm_marl.core.interactions import make_interaction
 from swarm_marl.core.metrics import cohesion_metrics
 from swarm_marl.core.neighbors import gather_relative
 from swarm_marl.core.saturation import SATURATIONS, integrate, saturate
