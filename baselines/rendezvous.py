@@ -44,6 +44,42 @@ rounds (spec §7.4, "Why the test matters"), so the current value is useless (un
 ``DigraphConsensus``, which continues from it). Plain consensus then converges to the
 γ-weighted average of the root components (a single root robot's own value if it hears
 nobody). That swelling can exceed ``message_bound``; it is reported like any overflow.
+
+Communication delay
+-------------------
+The estimators assume synchronous rounds (A5.2): the inbox of round k + 1 holds the
+neighbours' values of round k. With the scenario's ``message_delay`` D > 0 it holds those of
+round k - D instead, and the default ``delay="ignore"`` runs the algorithm on them unchanged,
+which breaks it twice:
+
+* the verification (§7.4) is wrong: supports now spread one hop per D + 1 rounds, so at
+  round n̄-1 a support can still have zeros on a strongly connected graph; the robot raises
+  its flag, the verdict reads "not strongly connected" and (``on_disconnected="stop"``) the
+  robots freeze where they are;
+* the corrected consensus (§7.5) is no longer exact: ``z`` mixes values of different rounds,
+  so z_ii no longer tends to the Perron vector of P and the correction w_i = 1/(n z_ii) is
+  off; the robots still agree, on a biased value.
+
+Measured on the default graph (``rendezvous`` defaults, n = 6, seeds 0-19, 600 rounds;
+error = max_i ||x_i - x̄⁰|| of the estimates, the initial radius max_i ||x_i⁰ - x̄⁰|| being
+about 2.4 m):
+
+======  ==================================  =========================================  ======
+D       ``delay="ignore"`` (default)        ignore, verification stretched             hold
+                                            (``n_bound = (D+1)(n-1)+1``)
+======  ==================================  =========================================  ======
+0       exact (< 1e-14)                     exact                                      exact
+1       right verdict 8/20; robots' error   right verdict 20/20; agreement, but error  < 1e-14
+        median 2.4 m (most stand still)     median 0.24 m (10 %), max 0.61 m
+2       right verdict 1/20; robots' error   right verdict 20/20; error median 0.36 m   < 1e-10
+        median 2.6 m                        (15 %), max 0.92 m
+======  ==================================  =========================================  ======
+
+``delay="hold"`` makes it exact again, if D is known (it is read from the scenario): every
+robot updates only at the rounds that are multiples of D + 1 and rebroadcasts the same
+message in between, so each update reads exactly the messages of the previous update, as
+in the synchronous algorithm; the verification takes 2(n̄-1)(D+1) env rounds and the
+convergence is D + 1 times slower. ``tests/test_robustness.py`` checks these statements.
 """
 
 from __future__ import annotations
@@ -64,6 +100,7 @@ __all__ = ["NAME", "ConsensusRendezvous", "message_slices"]
 NAME = "consensus_rendezvous"
 ON_DISCONNECTED = ("stop", "plain")
 MOVES = ("after_verdict", "always")
+DELAY_MODES = ("ignore", "hold")
 
 
 def message_slices(n: int, m: int) -> dict[str, slice]:
@@ -99,10 +136,16 @@ class ConsensusRendezvous:
         gain: proportional gain of the motion ``v = gain (x_i - position)``; ``None`` means
             ``1/dt`` (reach the estimate in one step when the speed limit allows).
         n_bound: known upper bound n̄ >= n for the verification (§10.9); ``None`` uses n.
+        delay: ``"ignore"`` (default: run the synchronous algorithm on whatever arrives; not
+            exact when the scenario's ``message_delay`` D > 0) or ``"hold"`` (update once
+            every D + 1 rounds, when the messages of the previous update have arrived, and
+            rebroadcast the same message in between: exact again, D + 1 times slower). D is
+            read from the scenario; with D = 0 both are the same. See "Communication delay".
 
     Attributes:
         params: the validated parameters (dict).
-        info: ``round``, ``verdict_round``, ``verdict`` (per robot, or None before),
+        info: ``round`` (update rounds: env rounds / (D + 1) with ``delay="hold"``),
+            ``verdict_round``, ``verdict`` (per robot, or None before),
             ``strongly_connected`` (the common verdict, None before it or if robots disagree),
             ``stopped``, ``max_abs_message`` (largest value broadcast so far) and
             ``message_overflow`` (True if a value would have exceeded ``message_bound`` and
@@ -119,7 +162,8 @@ class ConsensusRendezvous:
     #: constructor parameters and their defaults
     DEFAULTS: ClassVar[dict[str, Any]] = {
         "method": "corrected", "epsilon": "local", "epsilon_fraction": 0.5,
-        "on_disconnected": "stop", "move": "after_verdict", "gain": None, "n_bound": None}
+        "on_disconnected": "stop", "move": "after_verdict", "gain": None, "n_bound": None,
+        "delay": "ignore"}
 
     def __init__(self, env: Any, **params: Any) -> None:
         unknown = sorted(set(params) - set(self.DEFAULTS))
@@ -130,6 +174,7 @@ class ConsensusRendezvous:
         method, epsilon = params["method"], params["epsilon"]
         epsilon_fraction, on_disconnected = params["epsilon_fraction"], params["on_disconnected"]
         move, gain, n_bound = params["move"], params["gain"], params["n_bound"]
+        delay = params["delay"]
         scenario = getattr(env, "scenario", env)
         if getattr(scenario, "name", None) != "rendezvous":
             raise ValueError(f"{NAME} needs the 'rendezvous' scenario, got "
@@ -184,10 +229,16 @@ class ConsensusRendezvous:
               or n_bound < self.n):
             raise ValueError(f"n_bound must be an integer >= n_agents = {self.n}, got {n_bound!r}")
         self.n_bound = int(n_bound)
+        if delay not in DELAY_MODES:
+            raise ValueError(f"delay must be one of {list(DELAY_MODES)}, got {delay!r}")
+        self.delay = delay
+        self.message_delay = int(getattr(p, "message_delay", 0))
+        #: rounds per update: D + 1 with delay="hold", else 1
+        self.period = self.message_delay + 1 if delay == "hold" else 1
         self.params = {"method": self.method, "epsilon": self.epsilon,
                        "epsilon_fraction": self.epsilon_fraction,
                        "on_disconnected": self.on_disconnected, "move": self.move,
-                       "gain": self.gain, "n_bound": self.n_bound}
+                       "gain": self.gain, "n_bound": self.n_bound, "delay": self.delay}
         self.verification_round = verification_rounds(self.n_bound)
         self.layout = scenario.layout
         self.slices = message_slices(self.n, self.m)
@@ -303,7 +354,8 @@ class ConsensusRendezvous:
         """Actions ``(B, N, action_size)`` (float32) for flat observations ``(B, N, obs_dim)``.
 
         Robots whose ``round`` observation is 0 (re)start; the others must be exactly one
-        round further than at the previous call.
+        round further than at the previous call. With ``delay="hold"`` a robot updates only
+        at the rounds that are multiples of D + 1 and rebroadcasts its message in between.
 
         Args:
             obs: flat observations of every robot of B swarms.
@@ -323,10 +375,17 @@ class ConsensusRendezvous:
                                    f"{sorted(set(t[present].tolist()))[:5]}); call reset()")
             self._allocate(b)
         fresh = (t == 0) & present
-        rows = (t != 0) & present
-        if np.any(self.round[rows] + 1 != t[rows]):
-            raise RuntimeError(f"{NAME} missed a round: a robot at round {self.round[rows].min()} "
-                               f"got an observation of round {t[rows].min()}; call it every step")
+        # with delay="hold" a robot updates every period = D + 1 rounds, when its inbox holds
+        # the messages broadcast at its previous update (update round q = t / period)
+        due = (t % self.period) == 0
+        rows = (t != 0) & present & due
+        held = (t != 0) & present & ~due
+        q = t // self.period
+        if np.any(self.round[rows] + 1 != q[rows]) or np.any(self.round[held] != q[held]):
+            bad = rows | held
+            raise RuntimeError(f"{NAME} missed a round: a robot at update round "
+                               f"{self.round[bad].min()} got an observation of round "
+                               f"{t[bad].min()}; call it every step")
         if rows.any():
             self._update(rows, f)
         if fresh.any():

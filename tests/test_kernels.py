@@ -578,5 +578,5 @@ def test_metrics_match_references(pos, seed, cd):
         else:
             assert cm["radius_max"][b] == 0.0 and cm["radius_rms"][b] == 0.0
         ds = [dist[b, i, j] for i in live for j in live if i < j]
-        assert mind[b] == (min(ds) if ds else np.inf)
+        assert mind[b] == (min(ds) if ds else -1.0)  # metrics.NO_PAIR
         assert pairs[b] == sum(x < cd for x in ds)

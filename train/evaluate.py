@@ -138,9 +138,12 @@ def _episode_metrics(env, rows: list[dict], effort: list[float]) -> dict[str, fl
     p = env.params
     out: dict[str, float] = {
         "radius_final": col["radius_max"][-1], "radius_mean": col["radius_max"].mean(),
-        "min_distance": float(np.min(col["min_distance"])), "collisions": col["collisions"].sum(),
+        "collisions": col["collisions"].sum(),
         "connected_frac": float((col["components"] == 1).mean()), "effort": float(np.mean(effort)),
     }
+    pairs = col["min_distance"][col["min_distance"] >= 0]  # -1: fewer than two robots left
+    if len(pairs):
+        out["min_distance"] = float(pairs.min())
     if "lambda2" in col:
         out["lambda2_mean"] = col["lambda2"].mean()
     final = col["radius_max"][-1]

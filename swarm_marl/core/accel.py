@@ -173,7 +173,7 @@ if AVAILABLE:
                         cnt[j] = _insert(kd[j], ki[j], cnt[j], k, d, i)
         for i in range(n):
             degree[b, i] = deg[i]
-        mind[b] = best
+        mind[b] = best if best < np.inf else -1.0  # metrics.NO_PAIR: fewer than two robots
         ncoll[b] = coll
         _finish(b, n, k, alive, parent, cnt, kd, ki, nb_idx, nb_mask, nb_dist, labels, comps)
 
@@ -304,7 +304,7 @@ if AVAILABLE:
                             dd = _dist(pos, b, i, j)
                             if dd < best:
                                 best = dd
-            mind[b] = best
+            mind[b] = best if best < np.inf else -1.0  # metrics.NO_PAIR: fewer than two robots
             ncoll[b] = coll
             _finish(b, n, k, alive, parent, cnt, kd, ki, nb_idx, nb_mask, nb_dist, labels, comps)
 

@@ -110,7 +110,7 @@ class LocalGraph:
 
     @cached_property
     def min_distance(self) -> np.ndarray:
-        """Smallest distance between two alive robots ``(B,)`` (``inf`` with fewer than two)."""
+        """Smallest distance between two alive robots ``(B,)`` (-1 with fewer than two)."""
         return min_pairwise_distance(self.dist, self.alive_or_none)
 
     @cached_property

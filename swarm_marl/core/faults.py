@@ -45,8 +45,8 @@ class FaultModel:
         drift_speed: speed of drifting failed robots, fraction of ``max_speed``, in [0, 1].
         max_failures: at most this many robots fail per swarm (``None``: n - 1, one survives).
         position_noise: std of Gaussian noise on observed relative positions (>= 0, metres).
-        range_noise_db: RSSI shadowing std in dB (>= 0) for log-normal range noise.
-        path_loss_exponent: path-loss exponent of the range-noise model (> 0).
+        range_noise_db: RSSI shadowing std in dB, in [0, 60], for log-normal range noise.
+        path_loss_exponent: path-loss exponent of the range-noise model, in [0.5, 10].
         field_of_view: angular width of the sensing cone in radians, in (0, 2π].
         actuation_noise: std of Gaussian velocity noise, fraction of ``max_speed`` (>= 0).
         min_speed: dead band, fraction of ``max_speed`` in [0, 1): slower commands give 0.
@@ -79,9 +79,10 @@ class FaultModel:
         if self.max_failures is not None:
             s("max_failures", check_int("faults.max_failures", self.max_failures, low=0))
         s("position_noise", check_real("faults.position_noise", self.position_noise, low=0.0))
-        s("range_noise_db", check_real("faults.range_noise_db", self.range_noise_db, low=0.0))
+        s("range_noise_db", check_real("faults.range_noise_db", self.range_noise_db, low=0.0,
+                                       high=60.0))
         s("path_loss_exponent", check_real("faults.path_loss_exponent", self.path_loss_exponent,
-                                           low=0.0, low_open=True))
+                                           low=0.5, high=10.0))
         s("field_of_view", check_real("faults.field_of_view", self.field_of_view, low=0.0,
                                       high=2 * math.pi, low_open=True))
         s("actuation_noise", check_real("faults.actuation_noise", self.actuation_noise, low=0.0))
@@ -187,11 +188,12 @@ def perturb_relative(model: FaultModel, rel: np.ndarray, mask: np.ndarray, radiu
     out = rel
     if model.range_noise_db > 0:
         x = rng.normal(0.0, model.range_noise_db, size=rel.shape[:-1])
-        out = out * (10.0 ** (x / (10.0 * model.path_loss_exponent)))[..., None]
+        expo = np.clip(x / (10.0 * model.path_loss_exponent), -30.0, 30.0)
+        out = out * (10.0 ** expo)[..., None]
     if model.position_noise > 0:
         out = out + rng.normal(0.0, model.position_noise, size=rel.shape)
     out = np.clip(out, -radius, radius)
-    return out * mask[..., None]
+    return np.where(mask[..., None], out, 0.0)
 
 
 def field_of_view_mask(pos: np.ndarray, heading: np.ndarray, fov: float) -> np.ndarray:

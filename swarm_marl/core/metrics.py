@@ -6,7 +6,7 @@ import numpy as np
 
 from swarm_marl.core.geometry import deviations
 
-__all__ = ["cohesion_metrics", "min_pairwise_distance", "collision_pairs"]
+__all__ = ["NO_PAIR", "cohesion_metrics", "min_pairwise_distance", "collision_pairs"]
 
 
 def cohesion_metrics(pos: np.ndarray, alive: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -34,11 +34,16 @@ def _pair_dist(dist: np.ndarray, alive: np.ndarray | None) -> np.ndarray:
     return out
 
 
+#: ``min_pairwise_distance`` of a swarm with fewer than two alive robots (no pair to measure)
+NO_PAIR = -1.0
+
+
 def min_pairwise_distance(dist: np.ndarray, alive: np.ndarray | None = None) -> np.ndarray:
-    """Smallest distance between two alive robots; ``inf`` with fewer than two."""
+    """Smallest distance between two alive robots; ``NO_PAIR`` (-1) with fewer than two."""
     if dist.shape[-1] < 2:
-        return np.full(dist.shape[:-2], np.inf)
-    return _pair_dist(dist, alive).min(axis=(-2, -1))
+        return np.full(dist.shape[:-2], NO_PAIR)
+    out = _pair_dist(dist, alive).min(axis=(-2, -1))
+    return np.where(np.isinf(out), NO_PAIR, out)
 
 
 def collision_pairs(dist: np.ndarray, alive: np.ndarray | None, collision_distance: float) -> np.ndarray:

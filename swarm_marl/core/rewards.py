@@ -76,4 +76,5 @@ def components_term(components: np.ndarray, n_alive: np.ndarray | int, n: int) -
 
 def effort_term(vel: np.ndarray, max_speed: float) -> np.ndarray:
     """Normalised control effort ``-||v||² / k²``."""
-    return -np.einsum("...k,...k->...", vel, vel) / (max_speed * max_speed)
+    w = vel / max_speed  # normalise first: max_speed**2 could underflow
+    return -np.einsum("...k,...k->...", w, w)

@@ -42,7 +42,8 @@ Per robot, ``Σ_term reward_weights[term] · term`` with (defaults in brackets):
 
 Each term's value per agent is in ``infos[agent]["reward_terms"]``; swarm metrics
 (``radius_max``, ``radius_rms``, ``min_distance``, ``collisions``, ``components``, ``lambda2``,
-``saturation_fraction``, ``alive``) are in ``infos[agent]["metrics"]``.
+``saturation_fraction``, ``alive``) are in ``infos[agent]["metrics"]`` (``min_distance`` is -1
+when fewer than two robots are alive; nothing is ever NaN or inf).
 
 Starting state
 --------------

@@ -61,6 +61,9 @@ __all__ = [
 #: default number of neighbour slots is ``min(n_agents - 1, MAX_NEIGHBORS_CAP)``.
 MAX_NEIGHBORS_CAP = 16
 
+#: allowed range of the physical scales (visibility_radius, max_speed; dt, distances ≤ SCALE_MAX)
+SCALE_MIN, SCALE_MAX = 1e-9, 1e9
+
 #: ``compute_lambda2=None`` reports λ2 for swarms up to this size
 LAMBDA2_AUTO_MAX_N = 1000
 
@@ -123,11 +126,16 @@ class ScenarioParams:
         s = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
         s("n_agents", check_int("n_agents", self.n_agents, low=1))
         s("dim", check_int("dim", self.dim, low=2, high=3))
+        # physical scales stay far inside float32 (observations are float32) and float64 range
         s("visibility_radius", check_real("visibility_radius", self.visibility_radius,
-                                          low=0.0, low_open=True))
-        s("max_speed", check_real("max_speed", self.max_speed, low=0.0, low_open=True))
-        s("dt", check_real("dt", self.dt, low=0.0, low_open=True))
+                                          low=SCALE_MIN, high=SCALE_MAX))
+        s("max_speed", check_real("max_speed", self.max_speed, low=SCALE_MIN, high=SCALE_MAX))
+        s("dt", check_real("dt", self.dt, low=0.0, low_open=True, high=SCALE_MAX))
         s("max_cycles", check_int("max_cycles", self.max_cycles, low=1))
+        if self.max_speed * self.dt * self.max_cycles > SCALE_MAX:
+            raise ValueError(f"dt must keep max_speed·dt·max_cycles <= {SCALE_MAX:g} (the farthest a "
+                             f"robot can travel), got dt={self.dt:g} with max_speed={self.max_speed:g}, "
+                             f"max_cycles={self.max_cycles}")
         n = self.n_agents
         if self.max_neighbors is None:
             s("max_neighbors", min(n - 1, MAX_NEIGHBORS_CAP))
@@ -136,9 +144,10 @@ class ScenarioParams:
         check_choice("saturation", self.saturation, SATURATIONS)
         s("interaction", make_interaction(self.interaction))
         s("collision_distance", check_real("collision_distance", self.collision_distance,
-                                           low=0.0, low_open=True))
+                                           low=0.0, low_open=True, high=SCALE_MAX))
         if self.init_spread is not None:
-            s("init_spread", check_real("init_spread", self.init_spread, low=0.0, low_open=True))
+            s("init_spread", check_real("init_spread", self.init_spread, low=0.0, low_open=True,
+                                        high=SCALE_MAX))
         if not isinstance(self.connected_start, (bool, np.bool_)):
             raise ValueError(f"connected_start must be a bool, got {self.connected_start!r}")
         s("max_init_tries", check_int("max_init_tries", self.max_init_tries, low=1))
@@ -171,8 +180,8 @@ class ScenarioParams:
             return r / 2
         m = min(n - 1.0, max(2.0 * math.log(n) + 4.0, 1.0))
         # mean degree ≈ n · vol(ball r) / (2s)^d
-        ball = math.pi * r**2 if d == 2 else 4.0 / 3.0 * math.pi * r**3
-        return 0.5 * (n * ball / m) ** (1.0 / d)
+        unit_ball = math.pi if d == 2 else 4.0 / 3.0 * math.pi  # r factored out: no underflow
+        return 0.5 * r * (n * unit_ball / m) ** (1.0 / d)
 
     def replace(self, **changes: Any) -> "ScenarioParams":
         """A copy with some fields changed (validated again).

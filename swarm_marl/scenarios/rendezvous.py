@@ -11,14 +11,16 @@ j's own transmission range, so heterogeneous ranges make links one-way (spec §1
 ``link_model="path_loss"`` it hears j when a log-distance path-loss RSSI with log-normal
 shadowing (one draw per directed link, at reset) reaches the receiver sensitivity (thesis §6.2);
 robot j's transmit power is set so that its nominal (unshadowed) range is R_j. Optionally every
-directed link is dropped independently each round with probability ``packet_loss``.
+directed link is dropped independently each round with probability ``packet_loss``, and every
+message spends ``message_delay`` extra rounds in transit.
 
 By default the graph is fixed from the initial positions (``comm_topology="fixed"``), as
 Chapter 5 assumes (A5.1: G fixed during the run), so robots may move without changing who
 hears whom; ``comm_topology="position"`` recomputes it from the positions after every step
 (the exactness of the consensus then no longer holds). Each step is one synchronous broadcast
 round (A5.2): every robot's action carries a message that its out-neighbours read in their
-next observation, together with the weights ``a_ij`` of the links it came over. A robot knows
+next observation (D = ``message_delay`` rounds later still when D > 0), together with the
+weights ``a_ij`` of the links it came over. A robot knows
 only its **incoming** links (A5.5), its own index and n (A5.3). The analytic baseline
 ``consensus_rendezvous`` (:mod:`baselines.rendezvous`) runs the left-eigenvector estimation,
 the finite-time strong-connectivity verification and the corrected average consensus of
@@ -57,7 +59,7 @@ field                  shape         bounds             meaning
 ``robot_id``           (n,)          [0, 1]             one-hot of the own index i (A5.3)
 ``own_value``          (m,)          [-P, P] or range   x_i⁰: own initial position, or own measurement
 ``round``              (1,)          [0, 2^24]          communication round k = steps since reset
-``messages``           (K_in, S)     [-M, M]            messages broadcast in the last round by the
+``messages``           (K_in, S)     [-M, M]            messages broadcast in round k - 1 - D by the
                                                         in-neighbours heard (largest a_ij first, ties
                                                         by lower sender index); 0 in empty slots
 ``message_weights``    (K_in,)       [0, w̄]             a_ij of the links those messages came over
@@ -68,7 +70,8 @@ field                  shape         bounds             meaning
 ``neighbor_mask``      (K,)          [0, 1]             1 for a filled slot, 0 for an empty one
 =====================  ============  =================  =================================================
 
-At reset no message has been sent yet: the message slots are empty. With fewer slots than
+At reset no message has been sent yet: the message slots are empty (and stay empty for the
+first D rounds when ``message_delay`` is D). With fewer slots than
 in-neighbours (K_in < in-degree) the K_in heaviest links are shown and the rest are lost for
 that round. Observations are float32, so sampled initial positions, measurements and link
 weights are rounded to float32 at reset: the observation carries them exactly. (Given
@@ -118,12 +121,20 @@ to False here), plus (see :class:`RendezvousParams`)
   ``transmission_ranges=None``, ``shadowing_std_db=4``, ``path_loss_exponent=3``,
   ``weight_range=(0.1, 1)``, ``adjacency=None``, ``packet_loss=0``,
   ``require_strongly_connected=True``: the communication digraph;
+* ``message_delay=0``: D, rounds a message spends in transit on top of the one-round
+  delivery: a message broadcast at round k is observed at round k + 1 + D, over the links and
+  the packet-loss draws of that delivery round (sender alive when it broadcast, receiver
+  alive at delivery). The state keeps a ring buffer of the last D + 1 broadcasts. The
+  Chapter 5 estimators assume synchronous rounds (D = 0); see :mod:`baselines.rendezvous`
+  for what delay does to them;
 * ``message_size=None`` (3n + 2m + 1), ``message_bound=1e6``, ``max_in_neighbors=None``
   (n - 1), ``position_bound=1e3``: the message channel and the observation bounds.
 
 Version history
 ---------------
 * v0: initial release.
+* v0 (additive): ``message_delay`` (communication delay). Its default 0 keeps the earlier
+  behaviour bit for bit, so the version stays 0.
 """
 
 from __future__ import annotations
@@ -167,6 +178,9 @@ _REFERENCE_LOSS_DB = 40.0
 _SENSITIVITY_DBM = -85.0
 _REFERENCE_DISTANCE = 0.1
 _FLOAT32_SAFE = 1e30
+_FLOAT32_TINY = float(np.finfo(np.float32).tiny)
+#: smallest distance normalisation ℓ (``target="positions"``) that keeps the rewards finite
+_MIN_SCALE = 1e-9
 
 
 def consensus_message_size(n_agents: int, value_dim: int) -> int:
@@ -267,8 +281,9 @@ class RendezvousParams(ScenarioParams):
         target: ``"positions"`` (meet at the average of the initial positions) or
             ``"measurement"`` (agree on the average of a per-robot measurement).
         measurement_dim: m, length of the measurement vector (>= 1; ``"measurement"`` only).
-        measurement_range: (low, high) of the uniform measurements; also the bounds of the
-            ``estimate`` action and of ``own_value`` (spec §8 S6 uses U(0, 10)).
+        measurement_range: (low, high), low < high, inside ±1e30 (float32 observations), of
+            the uniform measurements; also the bounds of the ``estimate`` action and of
+            ``own_value`` (spec §8 S6 uses U(0, 10)).
         measurements: fixed measurements ``(n,)`` or ``(n, m)`` instead of random draws.
         comm_topology: ``"fixed"`` (graph from the initial positions, A5.1; default) or
             ``"position"`` (recomputed after every step).
@@ -280,11 +295,18 @@ class RendezvousParams(ScenarioParams):
         shadowing_std_db: standard deviation of the log-normal shadowing in dB (>= 0).
         path_loss_exponent: path-loss exponent (> 0).
         weight_range: (low, high), 0 < low <= high, of the uniform link weights a_ij drawn
-            per ordered pair at reset (spec §8 S6: U(0.1, 1)).
+            per ordered pair at reset (spec §8 S6: U(0.1, 1)); inside [1.2e-38, 1e30] so that
+            the float32 rounding keeps them positive and finite.
         adjacency: a fixed weighted adjacency ``(n, n)`` (``A[i, j] > 0`` iff i hears j,
             zero diagonal), e.g. from :func:`swarm_marl.core.comm.ring_with_chords`; overrides
             the link model and needs ``comm_topology="fixed"``. Rounded to float32.
         packet_loss: probability in [0, 1] that a directed link drops a round's message.
+        message_delay: D, extra rounds a message spends in transit (integer in
+            [0, max_cycles - 1]; default 0, the synchronous rounds of A5.2): a message
+            broadcast at round k is observed at round k + 1 + D, over the links (and the
+            packet-loss draws) of that delivery round, if its sender was alive when it
+            broadcast and the receiver is alive at delivery. With ``D >= max_cycles`` nothing
+            would arrive within an episode, so such values are refused.
         require_strongly_connected: resample the start until the communication digraph is
             strongly connected (set False to test the verification on other graphs).
         message_size: S, floats per broadcast message (>= 1); ``None`` gives
@@ -296,7 +318,9 @@ class RendezvousParams(ScenarioParams):
             The observation holds K_in·S ≈ 3n·K_in message floats; for large n lower it to the
             largest in-degree expected (links beyond K_in are lost for that round, which
             breaks the exactness of the baseline if it happens).
-        position_bound: P, bound of the ``position`` observation (> init spread).
+        position_bound: P, bound of the ``position`` observation (> init spread). With
+            ``target="positions"`` the normalisation ℓ = init spread·sqrt(d) of the distance
+            rewards must be >= 1e-9.
     """
 
     connected_start: bool = False
@@ -313,6 +337,7 @@ class RendezvousParams(ScenarioParams):
     weight_range: tuple[float, float] = (0.1, 1.0)
     adjacency: Any = None
     packet_loss: float = 0.0
+    message_delay: int = 0
     require_strongly_connected: bool = True
     message_size: int | None = None
     message_bound: float = 1e6
@@ -331,6 +356,10 @@ class RendezvousParams(ScenarioParams):
         check_choice("link_model", self.link_model, LINK_MODELS)
         s("measurement_dim", check_int("measurement_dim", self.measurement_dim, low=1))
         lo, hi = _check_pair("measurement_range", self.measurement_range, positive=False)
+        if max(abs(lo), abs(hi)) > _FLOAT32_SAFE:
+            raise ValueError(f"measurement_range must lie inside [-{_FLOAT32_SAFE:g}, "
+                             f"{_FLOAT32_SAFE:g}] (observations are float32), got "
+                             f"{self.measurement_range!r}")
         if not hi > lo:
             raise ValueError(f"measurement_range must have low < high, got {self.measurement_range!r}")
         s("measurement_range", (lo, hi))
@@ -356,7 +385,13 @@ class RendezvousParams(ScenarioParams):
         s("shadowing_std_db", check_real("shadowing_std_db", self.shadowing_std_db, low=0.0))
         s("path_loss_exponent", check_real("path_loss_exponent", self.path_loss_exponent,
                                            low=0.0, low_open=True))
-        s("weight_range", _check_pair("weight_range", self.weight_range, positive=True))
+        wlo, whi = _check_pair("weight_range", self.weight_range, positive=True)
+        if wlo < _FLOAT32_TINY or whi > _FLOAT32_SAFE:
+            raise ValueError(f"weight_range must lie inside [{_FLOAT32_TINY:.4g}, "
+                             f"{_FLOAT32_SAFE:g}] (link weights are rounded to float32, where a "
+                             f"smaller weight would vanish and a larger one overflow), got "
+                             f"{self.weight_range!r}")
+        s("weight_range", (wlo, whi))
         if self.adjacency is not None:
             adj = check_array("adjacency", self.adjacency, shape=(n, n))
             try:
@@ -368,6 +403,8 @@ class RendezvousParams(ScenarioParams):
                                  f"{self.comm_topology!r}")
             s("adjacency", tuple(tuple(float(v) for v in row) for row in adj))
         s("packet_loss", check_real("packet_loss", self.packet_loss, low=0.0, high=1.0))
+        s("message_delay", check_int("message_delay", self.message_delay, low=0,
+                                     high=self.max_cycles - 1))
         s("require_strongly_connected", _check_bool("require_strongly_connected",
                                                     self.require_strongly_connected))
         if self.adjacency is not None and self.require_strongly_connected and \
@@ -390,6 +427,11 @@ class RendezvousParams(ScenarioParams):
         if self.position_bound <= self.spread:
             raise ValueError(f"position_bound must exceed the init spread {self.spread:.4g}, got "
                              f"{self.position_bound:g}")
+        if self.target == "positions" and not self.value_scale >= _MIN_SCALE:
+            raise ValueError(f"the distance rewards are normalised by init spread·sqrt(dim) = "
+                             f"{self.value_scale:.4g}, which must be >= {_MIN_SCALE:g}: set "
+                             f"init_spread (its default scales with visibility_radius="
+                             f"{self.visibility_radius:g})")
 
     @property
     def value_dim(self) -> int:
@@ -596,6 +638,12 @@ class Rendezvous(Scenario):
         extras["strongly_connected"] = sc
         extras["delivered"] = np.zeros((batch, n, n))
         extras["outbox"] = np.zeros((batch, n, p.message_size))
+        if p.message_delay > 0:
+            # ring of the last D + 1 broadcasts: round k's in slot k % (D + 1), which is read
+            # (delivered) at round k + 1 + D and overwritten by that round's broadcast
+            ring = p.message_delay + 1
+            extras["message_ring"] = np.zeros((batch, ring, n, p.message_size))
+            extras["sent_ring"] = np.zeros((batch, ring, n), bool)
         extras["link_seed"] = rng.integers(0, 2**63, size=batch, dtype=np.int64).astype(np.uint64)
         state.extras = extras
         return state
@@ -604,23 +652,53 @@ class Rendezvous(Scenario):
         """x' = u; with ``comm_topology="position"`` the digraph follows the new positions.
 
         The message buffers are cleared: :meth:`apply_extra_actions` fills them with this
-        round's broadcasts.
+        round's broadcasts. With ``message_delay`` D > 0 the messages broadcast D rounds
+        before this one are delivered here (so they arrive in a silent round too) and this
+        round's ring slot is cleared.
         """
+        p = self.params
         new = super().advance(state, vel)
         extras = dict(state.extras)
-        if self.params.comm_topology == "position":
+        if p.comm_topology == "position":
             adj = self.comm_adjacency(new.pos, extras)
             extras["adjacency"] = adj
             extras["strongly_connected"] = strongly_connected(adj)
-        extras["delivered"] = np.zeros_like(extras["delivered"])
         extras["outbox"] = np.zeros_like(extras["outbox"])
+        if p.message_delay == 0:
+            extras["delivered"] = np.zeros_like(extras["delivered"])
+            return SwarmState(new.pos, new.vel, new.alive, new.t, extras)
+        ring = p.message_delay + 1
+        rows = np.arange(new.t.shape[0])
+        # the broadcasts of round t - 1 - D (slot t % ring; never written before round D)
+        sent = extras["sent_ring"][rows, new.t % ring]
+        extras["delivered"] = self._deliver(extras, sent, new.alive, new.t)
+        # this round's broadcasts (round t - 1) go to slot (t - 1) % ring
+        slot = (new.t - 1) % ring
+        msgs = extras["message_ring"].copy()
+        sent_ring = extras["sent_ring"].copy()
+        msgs[rows, slot] = 0.0
+        sent_ring[rows, slot] = False
+        extras["message_ring"], extras["sent_ring"] = msgs, sent_ring
         return SwarmState(new.pos, new.vel, new.alive, new.t, extras)
 
+    def _deliver(self, extras: Mapping[str, np.ndarray], sent: np.ndarray, alive: np.ndarray,
+                 t: np.ndarray) -> np.ndarray:
+        """Weights ``(B, N, N)`` of the links that deliver at round ``t``: the link exists,
+        the sender sent (``sent[b, j]``), the receiver is alive, the link is not dropped."""
+        p = self.params
+        delivered = extras["adjacency"] * (alive[..., :, None] & sent[..., None, :])
+        if p.packet_loss > 0:
+            u = link_uniforms(extras["link_seed"], t, p.n_agents)
+            delivered = np.where(u >= p.packet_loss, delivered, 0.0)
+        return delivered
+
     def apply_extra_actions(self, state: SwarmState, extra: np.ndarray) -> SwarmState:
-        """Deliver this round's messages over the digraph, with packet loss (A5.2).
+        """Broadcast this round's messages and deliver them over the digraph (A5.2).
 
         ``extra`` is ``[estimate (m, measurement only) | message (S)]`` per robot. A link
-        ``j -> i`` delivers iff it exists, both robots are alive and it is not dropped.
+        ``j -> i`` delivers iff it exists, both robots are alive and it is not dropped
+        (packet loss). With ``message_delay`` D > 0 the messages go into the ring buffer
+        instead (sender alive now); :meth:`advance` delivers them D rounds later.
         """
         p = self.params
         extras = dict(state.extras)
@@ -630,11 +708,16 @@ class Rendezvous(Scenario):
             extra = extra[..., m:]
         extras["outbox"] = np.clip(np.asarray(extra, np.float64), -p.message_bound, p.message_bound)
         alive = state.alive
-        delivered = extras["adjacency"] * (alive[..., :, None] & alive[..., None, :])
-        if p.packet_loss > 0:
-            u = link_uniforms(extras["link_seed"], state.t, p.n_agents)
-            delivered = np.where(u >= p.packet_loss, delivered, 0.0)
-        extras["delivered"] = delivered
+        if p.message_delay > 0:
+            rows = np.arange(state.t.shape[0])
+            slot = (state.t - 1) % (p.message_delay + 1)
+            msgs = extras["message_ring"].copy()
+            sent_ring = extras["sent_ring"].copy()
+            msgs[rows, slot] = extras["outbox"]
+            sent_ring[rows, slot] = alive
+            extras["message_ring"], extras["sent_ring"] = msgs, sent_ring
+            return SwarmState(state.pos, state.vel, state.alive, state.t, extras)
+        extras["delivered"] = self._deliver(extras, alive, alive, state.t)
         return SwarmState(state.pos, state.vel, state.alive, state.t, extras)
 
     def observe_extra(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
@@ -646,7 +729,10 @@ class Rendezvous(Scenario):
         weights = np.take_along_axis(dl, order, axis=-1)
         mask = weights > 0
         # empty slots point at an appended all-zero message
-        outbox = state.extras["outbox"]
+        if p.message_delay == 0:
+            outbox = state.extras["outbox"]
+        else:  # the broadcasts of round t - 1 - D
+            outbox = state.extras["message_ring"][np.arange(b), state.t % (p.message_delay + 1)]
         padded = np.concatenate([outbox, np.zeros((b, 1, outbox.shape[-1]))], axis=1)
         msgs = padded[np.arange(b)[:, None, None], np.where(mask, order, n)]
         vlo, vhi = p.value_bounds
