@@ -83,6 +83,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     out = []
     for label, kw in settings:
         for name, make in cases:
+            if "160 slots" in name and not kw:
+                continue  # one default rollout is 2048 × 160 frames: minutes of PPO update alone
             try:
                 reps = [run_case(make, kw, args.total, s) for s in range(args.repeats)]
             except ImportError as exc:
