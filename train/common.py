@@ -25,7 +25,6 @@ import dataclasses
 import inspect
 import json
 import os
-import tempfile
 import textwrap
 import time
 import types
@@ -42,6 +41,7 @@ from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 import swarm_marl
 from swarm_marl.envs.batched import BatchedSwarmEnv
 from swarm_marl.envs.sb3 import sb3_vec_env
+from train.common_io import atomic_write
 
 __all__ = [
     "AtomicCheckpointCallback",
@@ -222,20 +222,7 @@ def make_run(args: CommonArgs, algo: str) -> RunPaths:
 
 
 def _atomic_target(path: Path, write) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-    return path
+    return atomic_write(path, write)
 
 
 def atomic_save(model, path: str | os.PathLike) -> Path:
