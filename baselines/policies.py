@@ -101,6 +101,14 @@ class BaselinePolicy:
             raise ValueError(f"{self.name} needs a swarm_marl env or scenario (with .params and "
                              f".observation_layout), got {type(env).__name__}")
         self.layout = layout
+        scenario = env if hasattr(env, "action_bounds") else getattr(env, "scenario", None)
+        # a scenario may append non-motion action parts (e.g. a broadcast message): the thesis
+        # laws leave them at the value nearest 0 inside their bounds (a silent message)
+        self._extra_action = None
+        if scenario is not None and scenario.action_size > env.params.dim:
+            lo, hi = scenario.action_bounds()
+            d = env.params.dim
+            self._extra_action = np.clip(0.0, lo[d:], hi[d:]).astype(np.float32)
         p = self.env_params
         self.n_agents, self.dim = p.n_agents, p.dim
         self.max_speed, self.saturation = p.max_speed, p.saturation
@@ -183,7 +191,7 @@ class BaselinePolicy:
         return self.layout.unflatten(obs)
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        """Actions ``(..., d)`` (float32, in ``[-1, 1]``) for flat observations ``(..., obs_dim)``.
+        """Actions ``(..., action_size)`` (float32; motion in ``[-1, 1]``) for flat observations.
 
         Works for one robot ``(obs_dim,)``, one swarm ``(N, obs_dim)`` or a vectorized env's
         ``(B, N, obs_dim)``.
@@ -193,7 +201,11 @@ class BaselinePolicy:
         applied, _ = saturate(actions, self.saturation, self.max_speed)
         off = np.sqrt(np.einsum("...k,...k->...", applied - v, applied - v))
         self.last_unreachable_fraction = float(np.mean(off > 1e-6 * self.max_speed)) if off.size else 0.0
-        return actions.astype(np.float32)
+        actions = actions.astype(np.float32)
+        if self._extra_action is not None:
+            extra = np.broadcast_to(self._extra_action, actions.shape[:-1] + self._extra_action.shape)
+            actions = np.concatenate([actions, extra], axis=-1)
+        return actions
 
     def act(self, observations: Mapping[str, Any]) -> dict[str, np.ndarray]:
         """Actions for a PettingZoo observation dict ``{agent: obs}`` (flat or dict obs mode)."""
