@@ -60,6 +60,7 @@ __all__ = [
     "net_arch",
     "parse_args",
     "remaining_timesteps",
+    "start_run",
     "sb3_policy",
     "supersuit_vec_env",
 ]
@@ -197,6 +198,21 @@ class RunPaths:
     @property
     def config(self) -> Path:
         return self.root / "config.json"
+
+
+def start_run(args: CommonArgs, algo: str) -> tuple[VecEnv, RunPaths, str | None]:
+    """The shared opening of the training scripts: seed torch (numpy is seeded through the env,
+    the algorithm through its ``seed=``), build the VecEnv (validating the scenario first), create
+    the run folder; returns ``(venv, paths, tensorboard_dir or None)``."""
+    import torch
+
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    if args.torch_threads > 0:
+        torch.set_num_threads(args.torch_threads)
+    venv = make_vec_env(args)
+    paths = make_run(args, algo)
+    return venv, paths, (str(paths.tb) if args.tensorboard else None)
 
 
 def make_run(args: CommonArgs, algo: str) -> RunPaths:

@@ -19,7 +19,6 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 
-import torch
 from stable_baselines3 import PPO
 
 from train.common import (
@@ -28,11 +27,10 @@ from train.common import (
     atomic_save,
     atomic_write_json,
     config_record,
-    make_run,
-    make_vec_env,
     net_arch,
     parse_args,
     remaining_timesteps,
+    start_run,
 )
 
 __all__ = ["Args", "main"]
@@ -73,15 +71,7 @@ class Args(CommonArgs):
 def main(argv: list[str] | None = None) -> PPO:
     args = parse_args(Args, argv)
 
-    # seeding: torch here, numpy through the env seed, the rest through PPO(seed=...)
-    torch.manual_seed(args.seed)
-    torch.backends.cudnn.deterministic = args.torch_deterministic
-    if args.torch_threads > 0:
-        torch.set_num_threads(args.torch_threads)
-
-    venv = make_vec_env(args)  # validates the scenario and its parameters first
-    paths = make_run(args, ALGO)
-    tb = str(paths.tb) if args.tensorboard else None
+    venv, paths, tb = start_run(args, ALGO)  # seeding, vec env, run folder
     if args.resume:
         model = PPO.load(args.resume, env=venv, device=args.device, tensorboard_log=tb)
         # a new seed so the resumed run does not replay the first episodes

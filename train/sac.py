@@ -20,7 +20,6 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-import torch
 from stable_baselines3 import SAC
 
 from train.common import (
@@ -29,11 +28,10 @@ from train.common import (
     atomic_save,
     atomic_write_json,
     config_record,
-    make_run,
-    make_vec_env,
     net_arch,
     parse_args,
     remaining_timesteps,
+    start_run,
 )
 
 __all__ = ["Args", "main", "replay_buffer_path"]
@@ -92,15 +90,7 @@ def _ent_coef(text: str) -> str | float:
 def main(argv: list[str] | None = None) -> SAC:
     args = parse_args(Args, argv)
 
-    # seeding: torch here, numpy through the env seed, the rest through SAC(seed=...)
-    torch.manual_seed(args.seed)
-    torch.backends.cudnn.deterministic = args.torch_deterministic
-    if args.torch_threads > 0:
-        torch.set_num_threads(args.torch_threads)
-
-    venv = make_vec_env(args)  # validates the scenario and its parameters first
-    paths = make_run(args, ALGO)
-    tb = str(paths.tb) if args.tensorboard else None
+    venv, paths, tb = start_run(args, ALGO)  # seeding, vec env, run folder
     if args.resume:
         model = SAC.load(args.resume, env=venv, device=args.device, tensorboard_log=tb)
         buffer = replay_buffer_path(args.resume)
