@@ -94,3 +94,33 @@ def test_env_trajectories_identical_on_both_backends(name):
     from gymnasium.utils.env_checker import data_equivalence
 
     assert data_equivalence(fast, slow)
+
+
+def test_min_distance_beyond_the_radius_on_the_cell_list():
+    # the closest pair (1.1 apart) lies in cells two apart; the pair in one cell is 1.338 apart
+    pos = np.array([[[0.5, 1.4], [1.49, 0.5], [2.59, 0.5]]])
+    alive = np.ones((1, 3), bool)
+    for cells in (False, True):
+        out = accel.perceive(pos, alive, 1.0, 2, 0.25, cells=cells)
+        np.testing.assert_allclose(out["min_distance"], [1.1], rtol=1e-12)
+    assert_same(accel.perceive(pos, alive, 1.0, 2, 0.25, cells=True), reference(pos, alive, 1.0, 2, 0.25))
+
+
+@settings(max_examples=60, deadline=None, derandomize=True, database=None)
+@given(b=st.integers(1, 3), n=st.integers(1, 30), d=st.sampled_from([1, 2, 3]),
+       spacing=st.floats(1, 2), dead=st.floats(0, 0.5), seed=st.integers(0, 2**31 - 1))
+def test_cell_list_equals_all_pairs_on_fragmented_swarms(b, n, d, spacing, dead, seed):
+    # robots on random sites of a lattice 1 to 2 r apart, jittered by up to r / 2: swarms with
+    # few or no edges, whose closest pair is often farther than r and in cells that are not
+    # neighbours
+    rng = np.random.default_rng(seed)
+    side = int(np.ceil((2 * n) ** (1 / d)))
+    pos = np.empty((b, n, d))
+    for s in range(b):
+        sites = np.unravel_index(rng.permutation(side**d)[:n], (side,) * d)
+        pos[s] = np.stack(sites, -1) * spacing + rng.uniform(0, 0.5, (n, d))
+    alive = rng.random((b, n)) >= dead
+    k = min(3, n - 1)
+    cell = accel.perceive(pos, alive, 1.0, k, 0.5, cells=True)
+    assert_same(cell, accel.perceive(pos, alive, 1.0, k, 0.5, cells=False))
+    assert_same(cell, reference(pos, alive, 1.0, k, 0.5))

@@ -11,7 +11,9 @@ tests compare both paths.
 
 Two strategies: all pairs (swarms of up to ``CELL_LIST_MIN_N`` robots, parallel over swarms)
 and a cell list with cell size r (larger swarms, parallel over robots), whose time and memory
-are O(N·K) instead of O(N²).
+are O(N·K) instead of O(N²). When no pair is within r (a fully fragmented swarm), the
+closest pair may sit in cells that are not neighbours; the minimum distance is then completed by
+a sweep along the widest axis, so it is exact in every case.
 
 Set the environment variable ``SWARM_MARL_BACKEND=numpy`` to force the reference path.
 """
@@ -121,6 +123,50 @@ if AVAILABLE:
         return np.sqrt(s)
 
     @njit(cache=True, inline="always")
+    def _visit(parent, i, j, d, radius, cd, best, coll):
+        # one unordered pair (i, j) at distance d: running minimum, collision count, components
+        if d < best:
+            best = d
+        if d < cd:
+            coll += 1
+        if d <= radius:
+            _union(parent, i, j)
+        return best, coll
+
+    @njit(cache=True)
+    def _min_distance_sweep(pos, b, alive, best):
+        # exact minimum over alive pairs given an upper bound `best` (inf: none): sort the alive
+        # robots along the widest axis and compare each only with those ahead by at most `best`
+        # on it. The computed distance is never below the computed gap on one axis
+        # (sqrt(fl(x*x)) == |x| and adding squares never rounds down), so the break is exact.
+        d = pos.shape[2]
+        idx = np.flatnonzero(alive[b])
+        if idx.shape[0] < 2:
+            return best
+        axis = 0
+        widest = -1.0
+        for m in range(d):
+            lo = np.inf
+            hi = -np.inf
+            for i in idx:
+                lo = min(lo, pos[b, i, m])
+                hi = max(hi, pos[b, i, m])
+            if hi - lo > widest:
+                widest = hi - lo
+                axis = m
+        order = idx[np.argsort(pos[b, idx, axis], kind="mergesort")]
+        for a in range(order.shape[0]):
+            i = order[a]
+            for c in range(a + 1, order.shape[0]):
+                j = order[c]
+                if pos[b, j, axis] - pos[b, i, axis] > best:
+                    break
+                dd = _dist(pos, b, i, j)
+                if dd < best:
+                    best = dd
+        return best
+
+    @njit(cache=True, inline="always")
     def _finish(b, n, k, alive, parent, cnt, kd, ki, nb_idx, nb_mask, nb_dist, labels, comps):
         ncomp = 0
         for i in range(n):
@@ -160,14 +206,10 @@ if AVAILABLE:
                 if not alive[b, j]:
                     continue
                 d = _dist(pos, b, i, j)
-                if d < best:
-                    best = d
-                if d < cd:
-                    coll += 1
+                best, coll = _visit(parent, i, j, d, radius, cd, best, coll)
                 if d <= radius:
                     deg[i] += 1
                     deg[j] += 1
-                    _union(parent, i, j)
                     if k > 0:
                         cnt[i] = _insert(kd[i], ki[i], cnt[i], k, d, j)
                         cnt[j] = _insert(kd[j], ki[j], cnt[j], k, d, i)
@@ -282,13 +324,8 @@ if AVAILABLE:
                         s += 1
                         if j <= i or not alive[b, j]:
                             continue
-                        dd = _dist(pos, b, i, j)
-                        if dd < best:
-                            best = dd
-                        if dd < cd:
-                            coll += 1
-                        if dd <= radius:
-                            _union(parent, i, j)
+                        best, coll = _visit(parent, i, j, _dist(pos, b, i, j), radius, cd, best,
+                                            coll)
             if not reach <= radius:
                 # collision distance beyond the cell size: count the rest by brute force
                 coll = 0
@@ -296,14 +333,10 @@ if AVAILABLE:
                     for j in range(i + 1, n):
                         if alive[b, i] and alive[b, j] and _dist(pos, b, i, j) < cd:
                             coll += 1
-            if best == np.inf:
-                # no pair within one cell of each other: fall back to the exact minimum
-                for i in range(n):
-                    for j in range(i + 1, n):
-                        if alive[b, i] and alive[b, j]:
-                            dd = _dist(pos, b, i, j)
-                            if dd < best:
-                                best = dd
+            if not best <= radius:
+                # every pair within r shares or neighbours a cell, so a minimum up to r is exact;
+                # beyond r (no edge at all) the closest pair may lie in cells farther apart
+                best = _min_distance_sweep(pos, b, alive, best)
             mind[b] = best if best < np.inf else -1.0  # metrics.NO_PAIR: fewer than two robots
             ncoll[b] = coll
             _finish(b, n, k, alive, parent, cnt, kd, ki, nb_idx, nb_mask, nb_dist, labels, comps)
