@@ -12,14 +12,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
 import swarm_marl
-from train.common_io import atomic_write_text
+from train.common_io import atomic_write, atomic_write_text
 
 
 def run_episode(scenario: str, policy: str, n_agents: int, steps: int, seed: int,
@@ -70,9 +69,7 @@ def save_trajectories(path: Path, traj: np.ndarray, title: str) -> None:
         ax.plot(*traj[-1, i, :2], "o", color="tab:blue", ms=4)
     ax.set_aspect("equal")
     ax.set_title(title, fontsize=9)
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp)
-    os.replace(tmp, path)
+    atomic_write(path, lambda f: fig.savefig(f, format="png"))
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -97,9 +94,8 @@ def main(argv: list[str] | None = None) -> dict:
         from PIL import Image
 
         imgs = [Image.fromarray(f) for f in frames]
-        tmp = out / "episode.tmp.gif"
-        imgs[0].save(tmp, save_all=True, append_images=imgs[1:], duration=80, loop=0)
-        os.replace(tmp, out / "episode.gif")
+        atomic_write(out / "episode.gif", lambda f: imgs[0].save(
+            f, format="GIF", save_all=True, append_images=imgs[1:], duration=80, loop=0))
     first, last = metrics[0], metrics[-1]
     summary = {"scenario": args.scenario, "policy": args.policy, "n_agents": args.n_agents,
                "seed": args.seed, "steps": len(metrics), "mean_return_per_agent": ret,
