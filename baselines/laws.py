@@ -54,7 +54,7 @@ from swarm_marl.core._validate import check_choice, check_real
 from swarm_marl.core.geometry import pairwise_distances
 from swarm_marl.core.graphs import proximity_adjacency
 from swarm_marl.core.interactions import Interaction, interaction_forces, make_interaction
-from swarm_marl.core.obstacles import ObstacleSet, box_query, disc_query, wall_query
+from swarm_marl.core.obstacles import ObstacleSet, closest_boundary
 from swarm_marl.core.saturation import smooth_saturation
 
 __all__ = [
@@ -249,27 +249,13 @@ def _graph(pos, radius, adjacency, alive):
     return dist, adj
 
 
-def _obstacle_kinds(obstacles: ObstacleSet, pos: np.ndarray):
-    """Per-kind ``(closest points (..., N, M, d), signed distances (..., N, M))`` queries."""
-    o = obstacles
-    if o.disc_radii.shape[-1]:
-        yield disc_query(pos, o.disc_centers, o.disc_radii)
-    if o.box_lows.shape[-2]:
-        yield box_query(pos, o.box_lows, o.box_highs)
-    if o.wall_half_widths.shape[-1]:
-        yield wall_query(pos, o.wall_starts, o.wall_ends, o.wall_half_widths)
+closest_virtual_robot = closest_boundary
+"""The 4.2 virtual robot: closest boundary point ``(..., N, d)`` and signed distance ``(..., N)``.
 
-
-def closest_virtual_robot(obstacles: ObstacleSet, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The 4.2 virtual robot: closest boundary point ``(..., N, d)`` and signed distance ``(..., N)``.
-
-    The same computation as the scenarios' observation
-    (:func:`swarm_marl.scenarios.obstacles.closest_boundary`), so the pure laws and the
-    policies see the same point; ``+inf`` distance without obstacles.
-    """
-    from swarm_marl.scenarios.obstacles import closest_boundary
-
-    return closest_boundary(obstacles, pos)
+:func:`swarm_marl.core.obstacles.closest_boundary` under the thesis' name: the scenarios'
+observations, the pure laws and the policies see the same point; ``+inf`` distance without
+obstacles.
+"""
 
 
 def obstacle_inputs(pos: np.ndarray, obstacles: ObstacleSet, obstacle_range: float,
@@ -292,7 +278,7 @@ def obstacle_inputs(pos: np.ndarray, obstacles: ObstacleSet, obstacle_range: flo
     """
     if per_obstacle:
         total = np.zeros_like(pos)
-        for pts, sd in _obstacle_kinds(obstacles, pos):
+        for pts, sd in obstacles.query_kinds(pos):
             rep = obstacle_repulsion(pts - pos[..., None, :], sd <= obstacle_range,
                                      obstacle_gain, obstacle_range, cutoff)
             total = total + rep.sum(axis=-2)
@@ -302,8 +288,14 @@ def obstacle_inputs(pos: np.ndarray, obstacles: ObstacleSet, obstacle_range: flo
                               cutoff)
 
 
-def _check_law_params(k, obstacles, obstacle_range, obstacle_gain, cutoff, radius):
-    k = check_real("k", k, low=0.0, low_open=True)
+def _obstacle_term(pos: np.ndarray, obstacles: ObstacleSet | None, obstacle_range: float | None,
+                   obstacle_gain: float, cutoff: str, radius: float,
+                   per_obstacle: bool) -> np.ndarray | None:
+    """The obstacle term of a full-state law: its arguments validated, then ``u^o`` (or ``None``).
+
+    ``obstacle_range=None`` means ``radius``. The cut-off, ``r_o`` and ``b_o`` are checked even
+    without obstacles, so a bad value fails whatever the field.
+    """
     check_choice("cutoff", cutoff, CUTOFFS)
     if obstacles is not None and not isinstance(obstacles, ObstacleSet):
         raise ValueError(f"obstacles must be a swarm_marl.core.ObstacleSet or None, got "
@@ -311,7 +303,9 @@ def _check_law_params(k, obstacles, obstacle_range, obstacle_gain, cutoff, radiu
     r_o = radius if obstacle_range is None else obstacle_range
     r_o = check_real("obstacle_range", r_o, low=0.0, low_open=True)
     b_o = check_real("obstacle_gain", obstacle_gain, low=0.0)
-    return k, r_o, b_o
+    if obstacles is None:
+        return None
+    return obstacle_inputs(pos, obstacles, r_o, b_o, cutoff, per_obstacle)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -396,14 +390,13 @@ def saturated_aggregation(pos: np.ndarray, interaction: Interaction, radius: flo
     alive = _check_alive(alive, pos)
     interaction = make_interaction(interaction)
     radius = check_real("radius", radius, low=0.0, low_open=True)
-    k, r_o, b_o = _check_law_params(k, obstacles, obstacle_range, obstacle_gain, cutoff, radius)
+    k = check_real("k", k, low=0.0, low_open=True)
+    u_o = _obstacle_term(pos, obstacles, obstacle_range, obstacle_gain, cutoff, radius,
+                         per_obstacle)
     dist, adj = _graph(pos, radius, adjacency, alive)
     u = interaction_forces(interaction, pos, dist, adj)
     if extra_input is not None:
         u = u + extra_input
-    u_o = None
-    if obstacles is not None:
-        u_o = obstacle_inputs(pos, obstacles, r_o, b_o, cutoff, per_obstacle)
     return _mask_dead(saturated_law(u, k, u_o), alive)
 
 
@@ -442,7 +435,9 @@ def virtual_robot(pos: np.ndarray, interaction: Interaction, radius: float, k: f
     alive = _check_alive(alive, pos)
     interaction = make_interaction(interaction)
     radius = check_real("radius", radius, low=0.0, low_open=True)
-    k, r_o, b_o = _check_law_params(k, obstacles, obstacle_range, obstacle_gain, cutoff, radius)
+    k = check_real("k", k, low=0.0, low_open=True)
+    u_o = _obstacle_term(pos, obstacles, obstacle_range, obstacle_gain, cutoff, radius,
+                         per_obstacle=False)
     dist, adj = _graph(pos, radius, adjacency, alive)
     if per_pair:
         rel = pos[..., None, :, :] - pos[..., :, None, :]  # x_j - x_i
@@ -451,9 +446,6 @@ def virtual_robot(pos: np.ndarray, interaction: Interaction, radius: float, k: f
         u = interaction_forces(interaction, pos, dist, adj)
     if extra_input is not None:
         u = u + extra_input
-    u_o = None
-    if obstacles is not None:
-        u_o = obstacle_inputs(pos, obstacles, r_o, b_o, cutoff, per_obstacle=False)
     return _mask_dead(saturated_law(u, k, u_o, u_pair_saturated=per_pair), alive)
 
 
@@ -489,8 +481,8 @@ def swarm_path_following(pos: np.ndarray, interaction: Interaction, radius: floa
         raise ValueError(f"u_g must have shape (B, {pos.shape[-1]}) or ({pos.shape[-1]},), "
                          f"got {u_g.shape}")
     vel = local_aggregation(pos, interaction, radius, alive=alive) + u_g[..., None, :]
-    if obstacles is not None:
-        _, r_o, b_o = _check_law_params(1.0, obstacles, obstacle_range, obstacle_gain, cutoff,
-                                        radius)
-        vel = vel + obstacle_inputs(pos, obstacles, r_o, b_o, cutoff, per_obstacle=False)
+    u_o = _obstacle_term(pos, obstacles, obstacle_range, obstacle_gain, cutoff, radius,
+                         per_obstacle=False)
+    if u_o is not None:
+        vel = vel + u_o
     return _mask_dead(vel, _check_alive(alive, pos))

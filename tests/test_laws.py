@@ -174,7 +174,8 @@ def test_batched_equals_per_swarm(pos):
 
 
 def test_batched_obstacle_layouts_mixing_kinds(rng):
-    """Per-swarm layouts with discs and walls (ObstacleSet.query cannot concatenate them)."""
+    """Per-swarm layouts with discs and walls: finite, and the 4.1.4 sum over sensed obstacles
+    is the sum over every obstacle of :meth:`ObstacleSet.query`."""
     pos = rng.uniform(-2, 2, size=(2, 5, 2))
     obs = ObstacleSet(disc_centers=rng.uniform(-2, 2, (2, 3, 2)), disc_radii=np.full((2, 3), 0.2),
                       wall_starts=rng.uniform(-2, 2, (2, 1, 2)), wall_ends=rng.uniform(-2, 2, (2, 1, 2)),
@@ -182,6 +183,10 @@ def test_batched_obstacle_layouts_mixing_kinds(rng):
     for per_obstacle in (True, False):
         v = laws.saturated_aggregation(pos, EXP, 1.5, 0.5, obs, 1.0, per_obstacle=per_obstacle)
         assert v.shape == pos.shape and np.all(np.isfinite(v))
+    pts, sd = obs.query(pos)
+    want = laws.obstacle_repulsion(pts - pos[..., None, :], sd <= 1.0, 5.0, 1.0).sum(axis=-2)
+    np.testing.assert_allclose(laws.obstacle_inputs(pos, obs, 1.0, 5.0, per_obstacle=True), want,
+                               rtol=1e-12, atol=1e-12)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -305,6 +310,9 @@ def test_goal_input():
     (lambda p: laws.local_aggregation(p, EXP, 0.0), "radius"),
     (lambda p: laws.local_aggregation(p, EXP, 1.0, adjacency=np.ones((3, 3), bool)), "adjacency"),
     (lambda p: laws.swarm_path_following(p, EXP, 1.0, np.zeros(3)), "u_g"),
+    (lambda p: laws.swarm_path_following(p, EXP, 1.0, np.zeros(2), cutoff="soft"), "cutoff"),
+    (lambda p: laws.swarm_path_following(p, EXP, 1.0, np.zeros(2), obstacles=ObstacleSet(),
+                                         obstacle_gain=-1.0), "obstacle_gain"),
     (lambda p: laws.gazi_passino(p, EXP, alive=np.ones(3, bool)), "alive"),
     (lambda p: laws.gazi_passino(np.full_like(p, np.nan), EXP), "finite"),
     (lambda p: laws.gazi_passino(p[0, 0], EXP), "shape"),

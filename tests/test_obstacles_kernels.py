@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarm_marl.core import ObstacleSet, closest_obstacle
+from swarm_marl.core.obstacles import closest_boundary, sense_obstacles
 
 FAST = settings(max_examples=30, deadline=None, derandomize=True, database=None)
 SAMPLES = 4000
@@ -226,3 +227,109 @@ def test_empty_obstacle_set():
 def test_invalid_obstacles_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):
         ObstacleSet(dim=2, **kwargs)
+
+
+# ---------------------------------------------------------------------------------------------
+# the one closest-point kernel on mixed kinds, against a scalar double-loop reference
+# ---------------------------------------------------------------------------------------------
+def _ref_disc(p, c, r):
+    v = p - c
+    n = np.linalg.norm(v)
+    u = v / n if n > 0 else np.eye(len(p))[0]
+    return c + r * u, n - r
+
+
+def _ref_box(p, lo, hi):
+    q = np.minimum(np.maximum(p, lo), hi)
+    if np.linalg.norm(p - q) > 0:
+        return q, np.linalg.norm(p - q)
+    faces = [(p[k] - lo[k], k, lo[k]) for k in range(len(p))] + \
+            [(hi[k] - p[k], k, hi[k]) for k in range(len(p))]
+    depth, k, val = min(faces, key=lambda f: f[0])
+    q = p.copy()
+    q[k] = val
+    return q, -depth
+
+
+def _ref_wall(p, a, b, hw):
+    ab = b - a
+    t = 0.0 if ab @ ab == 0 else min(max((p - a) @ ab / (ab @ ab), 0.0), 1.0)
+    foot = a + t * ab
+    q, sd = _ref_disc(p, foot, 1.0)
+    return foot + hw * (q - foot), sd + 1.0 - hw
+
+
+def _ref_closest(obs_per_swarm, pos):
+    """Loop over swarms, robots and obstacles (discs, boxes, walls): point, distance, index."""
+    B, N, d = pos.shape
+    point, dist, index = np.zeros((B, N, d)), np.zeros((B, N)), np.zeros((B, N), int)
+    for s in range(B):
+        dc, dr, bl, bh, ws, we, wh = obs_per_swarm(s)
+        for i in range(N):
+            p = pos[s, i]
+            cands = ([_ref_disc(p, c, r) for c, r in zip(dc, dr, strict=True)]
+                     + [_ref_box(p, lo, hi) for lo, hi in zip(bl, bh, strict=True)]
+                     + [_ref_wall(p, a, b, h) for a, b, h in zip(ws, we, wh, strict=True)])
+            k = min(range(len(cands)), key=lambda j: cands[j][1])   # first of ties
+            point[s, i], dist[s, i], index[s, i] = cands[k][0], cands[k][1], k
+    return point, dist, index
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("counts", [(3, 1, 2), (1, 2, 0), (0, 2, 3), (2, 0, 1), (1, 1, 1)])
+def test_mixed_kinds_closest_obstacle_matches_bruteforce(dim, counts, rng):
+    """Discs per swarm, boxes shared, walls per swarm (different counts and batch axes): the
+    core kernel, its two-output form and the sensing helper agree with the double loop."""
+    B, N = 3, 7
+    md, mb, mw = counts
+    lo = rng.uniform(-3, 1, (mb, dim))
+    ws = rng.uniform(-3, 3, (B, mw, dim))
+    kw = dict(disc_centers=rng.uniform(-3, 3, (B, md, dim)),
+              disc_radii=rng.uniform(0.2, 1.2, (B, md)),
+              box_lows=lo, box_highs=lo + rng.uniform(0.4, 2.0, (mb, dim)),
+              wall_starts=ws, wall_ends=ws + rng.uniform(-2, 2, (B, mw, dim)),
+              wall_half_widths=rng.choice([0.0, 0.1, 0.4], (B, mw)))
+    obs = ObstacleSet(dim=dim, **kw)
+    pos = rng.uniform(-4, 4, (B, N, dim))
+    pos[0, 0] = kw["disc_centers"][0, 0] if md else pos[0, 0]        # a disc centre
+    pos[1, 1] = 0.5 * (lo[0] + kw["box_highs"][0]) if mb else pos[1, 1]  # a box centre
+    pos[2, 2] = ws[2, 0] if mw else pos[2, 2]                        # a wall end
+
+    want_pt, want_sd, want_idx = _ref_closest(
+        lambda s: (kw["disc_centers"][s], kw["disc_radii"][s], lo, kw["box_highs"],
+                   ws[s], kw["wall_ends"][s], kw["wall_half_widths"][s]), pos)
+    point, sd, idx = closest_obstacle(obs, pos)
+    assert point.shape == pos.shape and sd.shape == idx.shape == pos.shape[:-1]
+    np.testing.assert_array_equal(idx, want_idx)
+    np.testing.assert_allclose(sd, want_sd, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(point, want_pt, rtol=0, atol=1e-12)
+    # the concatenated per-obstacle query says the same (argmin over it is the index)
+    pts_all, sd_all = obs.query(pos)
+    assert sd_all.shape == (B, N, sum(counts))
+    np.testing.assert_array_equal(sd_all.argmin(-1), idx)
+    np.testing.assert_array_equal(sd_all.min(-1), sd)
+    np.testing.assert_array_equal(np.take_along_axis(pts_all, idx[..., None, None], -2)[..., 0, :],
+                                  point)
+    p2, s2 = closest_boundary(obs, pos)
+    np.testing.assert_array_equal(p2, point)
+    np.testing.assert_array_equal(s2, sd)
+    r_o = 0.8
+    rel, sensed, s3 = sense_obstacles(obs, pos, r_o)
+    np.testing.assert_array_equal(s3, sd)
+    np.testing.assert_array_equal(sensed, sd <= r_o)
+    np.testing.assert_array_equal(rel, np.clip(np.where(sensed[..., None], point - pos, 0.0),
+                                               -r_o, r_o))
+    # one swarm at a time (unbatched positions with that swarm's layout) gives the same rows
+    for s in range(B):
+        one = ObstacleSet(dim=dim, **{k: v if k.startswith("box") else v[s]
+                                      for k, v in kw.items()})
+        ps, ss, ix = closest_obstacle(one, pos[s])
+        np.testing.assert_array_equal(ss, sd[s])
+        np.testing.assert_array_equal(ix, idx[s])
+        np.testing.assert_array_equal(ps, point[s])
+
+
+def test_closest_boundary_without_obstacles():
+    pos = np.ones((2, 4, 3))
+    point, sd = closest_boundary(ObstacleSet(dim=3), pos)
+    assert point.shape == pos.shape and not point.any() and np.all(np.isinf(sd))

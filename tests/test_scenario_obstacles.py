@@ -8,10 +8,9 @@ import numpy as np
 import pytest
 from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test
 
-from swarm_marl.core.obstacles import ObstacleSet, box_query
+from swarm_marl.core.obstacles import ObstacleSet, box_query, closest_boundary
 from swarm_marl.envs import obstacles_v0
 from swarm_marl.scenarios import make_scenario
-from swarm_marl.scenarios.obstacles import closest_boundary
 
 # a fixed layout with every obstacle kind, clear of the start box of n = 8 (half-side ≈ 2.84)
 LAYOUT = {

@@ -21,7 +21,15 @@ import numpy as np
 
 from swarm_marl.core._validate import check_array
 
-__all__ = ["ObstacleSet", "disc_query", "box_query", "wall_query", "closest_obstacle"]
+__all__ = [
+    "ObstacleSet",
+    "box_query",
+    "closest_boundary",
+    "closest_obstacle",
+    "disc_query",
+    "sense_obstacles",
+    "wall_query",
+]
 
 
 def _norm(v):
@@ -144,40 +152,102 @@ class ObstacleSet:
         """Number of obstacles per swarm."""
         return (self.disc_radii.shape[-1] + self.box_lows.shape[-2] + self.wall_half_widths.shape[-1])
 
-    def query(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Closest boundary point ``(..., N, M, d)`` and signed distance ``(..., N, M)`` to each obstacle."""
-        parts_p, parts_d = [], []
+    def query_kinds(self, pos: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per-kind queries: ``[(points (..., N, M_k, d), signed distances (..., N, M_k))]``.
+
+        One entry per non-empty kind, in the order discs, boxes, walls. Kinds may carry
+        different counts and different batch axes (one batched, another shared): each entry
+        broadcasts on its own, so this works for any mix of kinds.
+        """
+        out = []
         if self.disc_radii.shape[-1]:
-            p, s = disc_query(pos, self.disc_centers, self.disc_radii)
-            parts_p.append(p)
-            parts_d.append(s)
+            out.append(disc_query(pos, self.disc_centers, self.disc_radii))
         if self.box_lows.shape[-2]:
-            p, s = box_query(pos, self.box_lows, self.box_highs)
-            parts_p.append(p)
-            parts_d.append(s)
+            out.append(box_query(pos, self.box_lows, self.box_highs))
         if self.wall_half_widths.shape[-1]:
-            p, s = wall_query(pos, self.wall_starts, self.wall_ends, self.wall_half_widths)
-            parts_p.append(p)
-            parts_d.append(s)
-        if not parts_p:
+            out.append(wall_query(pos, self.wall_starts, self.wall_ends, self.wall_half_widths))
+        return out
+
+    def query(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closest boundary point ``(..., N, M, d)`` and signed distance ``(..., N, M)`` to each obstacle.
+
+        The ``M = count`` obstacles are in the order discs, boxes, walls; kinds with different
+        batch axes are broadcast to a common one before they are concatenated.
+        """
+        parts = self.query_kinds(pos)
+        if not parts:
             shape = pos.shape[:-1] + (0,)
             return np.zeros(shape + (pos.shape[-1],)), np.zeros(shape)
-        lead = np.broadcast_shapes(*[q.shape[:-1] for q in parts_d])
-        return (np.concatenate([np.broadcast_to(q, lead + q.shape[-2:]) for q in parts_p], axis=-2),
-                np.concatenate([np.broadcast_to(q, lead + q.shape[-1:]) for q in parts_d], axis=-1))
+        lead = np.broadcast_shapes(*[sd.shape[:-1] for _, sd in parts])
+        return (np.concatenate([np.broadcast_to(p, lead + p.shape[-2:]) for p, _ in parts], axis=-2),
+                np.concatenate([np.broadcast_to(d, lead + d.shape[-1:]) for _, d in parts], axis=-1))
 
 
 def closest_obstacle(obstacles: ObstacleSet, pos: np.ndarray):
     """The single closest obstacle boundary point per robot (the 4.2 "virtual robot").
 
+    The one implementation of the closest-point kernel: every scenario observation, thesis
+    law and policy goes through it. It reduces each kind on its own (never materialising the
+    ``(..., N, M, d)`` array of all obstacles) and works for any mix of discs, boxes and
+    walls. Ties go to the lowest index (discs, then boxes, then walls), as
+    ``argmin`` over :meth:`ObstacleSet.query` would.
+
+    Args:
+        obstacles: the obstacle field (shared, or with leading batch axes matching ``pos``).
+        pos: robot positions ``(..., N, d)``.
+
     Returns:
         ``(point, signed_distance, index)`` with shapes ``(..., N, d)``, ``(..., N)``, ``(..., N)``;
-        with no obstacles the distance is ``+inf`` and the index ``-1``.
+        ``index`` counts in the order of :meth:`ObstacleSet.query`. With no obstacles the point
+        is 0, the distance ``+inf`` and the index ``-1``.
     """
-    pts, sd = obstacles.query(pos)
-    if sd.shape[-1] == 0:
-        return np.zeros_like(pos), np.full(pos.shape[:-1], np.inf), np.full(pos.shape[:-1], -1)
-    idx = np.argmin(sd, axis=-1)
-    best = np.take_along_axis(sd, idx[..., None], axis=-1)[..., 0]
-    point = np.take_along_axis(pts, idx[..., None, None], axis=-2)[..., 0, :]
-    return point, best, idx
+    best_pt = best_sd = best_idx = None
+    offset = 0
+    for pts, sd in obstacles.query_kinds(pos):
+        idx = np.argmin(sd, axis=-1)
+        sdk = np.take_along_axis(sd, idx[..., None], axis=-1)[..., 0]
+        ptk = np.take_along_axis(pts, idx[..., None, None], axis=-2)[..., 0, :]
+        idx = idx + offset
+        offset += sd.shape[-1]
+        if best_sd is None:
+            best_pt, best_sd, best_idx = ptk, sdk, idx
+        else:
+            better = sdk < best_sd
+            best_sd = np.where(better, sdk, best_sd)
+            best_pt = np.where(better[..., None], ptk, best_pt)
+            best_idx = np.where(better, idx, best_idx)
+    if best_sd is None:
+        shape = np.shape(pos)
+        return np.zeros(shape), np.full(shape[:-1], np.inf), np.full(shape[:-1], -1)
+    return best_pt, best_sd, best_idx
+
+
+def closest_boundary(obstacles: ObstacleSet, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closest boundary point ``(..., N, d)`` and its signed distance ``(..., N)`` per robot.
+
+    :func:`closest_obstacle` without the index (``+inf`` distance and a zero point with no
+    obstacle).
+    """
+    point, sd, _ = closest_obstacle(obstacles, pos)
+    return point, sd
+
+
+def sense_obstacles(obstacles: ObstacleSet, pos: np.ndarray, obstacle_range: float):
+    """The single virtual robot of each robot within the sensing range (thesis Sec. 4.2).
+
+    Args:
+        obstacles: the obstacle field (shared or with leading batch axes matching ``pos``).
+        pos: robot positions ``(..., N, d)``.
+        obstacle_range: sensing range r_o.
+
+    Returns:
+        ``(rel, sensed, signed_distance)``: ``v_i - x_i`` ``(..., N, d)`` for the closest
+        boundary point v_i when its signed distance is <= r_o (else 0; clipped to
+        ``[-r_o, r_o]``, which only matters deep inside an obstacle), the boolean
+        ``(..., N)`` "sensed" mask, and the signed distance to the closest obstacle
+        ``(..., N)`` (``+inf`` with no obstacle).
+    """
+    point, sd = closest_boundary(obstacles, pos)
+    sensed = sd <= obstacle_range
+    rel = np.where(sensed[..., None], point - pos, 0.0)
+    return np.clip(rel, -obstacle_range, obstacle_range), sensed, sd

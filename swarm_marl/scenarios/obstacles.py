@@ -116,7 +116,7 @@ import numpy as np
 from swarm_marl.core._validate import check_array, check_int, check_real
 from swarm_marl.core.context import LocalGraph
 from swarm_marl.core.geometry import barycenter
-from swarm_marl.core.obstacles import ObstacleSet, box_query, disc_query, wall_query
+from swarm_marl.core.obstacles import ObstacleSet, box_query, closest_boundary, sense_obstacles
 from swarm_marl.scenarios.base import ObsField, Scenario, ScenarioParams, SwarmState
 from swarm_marl.scenarios.registry import register
 
@@ -124,10 +124,8 @@ __all__ = [
     "ObstaclesParams",
     "Obstacles",
     "clearance_term",
-    "closest_boundary",
     "random_obstacle_field",
     "resolve_obstacle_set",
-    "sense_obstacles",
 ]
 
 #: keys of the per-swarm obstacle arrays in ``SwarmState.extras`` (leading axis B)
@@ -145,60 +143,6 @@ OBSTACLE_EXTRAS = {
 # ---------------------------------------------------------------------------------------------
 # pure helpers shared with other obstacle-aware scenarios
 # ---------------------------------------------------------------------------------------------
-def closest_boundary(obstacles: ObstacleSet, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Closest boundary point ``(..., N, d)`` and its signed distance ``(..., N)`` per robot.
-
-    Same result as :func:`swarm_marl.core.obstacles.closest_obstacle` (ties go to discs, then
-    boxes, then walls), computed per obstacle kind so that layouts mixing kinds with
-    different counts broadcast (``ObstacleSet.query`` concatenates them and currently fails
-    there). ``+inf`` distance and a zero point with no obstacle.
-    """
-    o = obstacles
-    kinds = []
-    if o.disc_radii.shape[-1]:
-        kinds.append(lambda: disc_query(pos, o.disc_centers, o.disc_radii))
-    if o.box_lows.shape[-2]:
-        kinds.append(lambda: box_query(pos, o.box_lows, o.box_highs))
-    if o.wall_half_widths.shape[-1]:
-        kinds.append(lambda: wall_query(pos, o.wall_starts, o.wall_ends, o.wall_half_widths))
-    best_pt, best_sd = None, None
-    for query in kinds:
-        pts, sd = query()
-        idx = np.argmin(sd, axis=-1)
-        sdk = np.take_along_axis(sd, idx[..., None], axis=-1)[..., 0]
-        ptk = np.take_along_axis(pts, idx[..., None, None], axis=-2)[..., 0, :]
-        if best_sd is None:
-            best_pt, best_sd = ptk, sdk
-        else:
-            better = sdk < best_sd
-            best_sd = np.where(better, sdk, best_sd)
-            best_pt = np.where(better[..., None], ptk, best_pt)
-    if best_sd is None:
-        return np.zeros(pos.shape), np.full(pos.shape[:-1], np.inf)
-    return best_pt, best_sd
-
-
-def sense_obstacles(obstacles: ObstacleSet, pos: np.ndarray, obstacle_range: float):
-    """The single virtual robot of each robot (thesis Sec. 4.2; spec §6).
-
-    Args:
-        obstacles: the obstacle field (shared or with leading batch axes matching ``pos``).
-        pos: robot positions ``(..., N, d)``.
-        obstacle_range: sensing range r_o.
-
-    Returns:
-        ``(rel, sensed, signed_distance)``: ``v_i - x_i`` ``(..., N, d)`` for the closest
-        boundary point v_i when its signed distance is <= r_o (else 0; clipped to
-        ``[-r_o, r_o]``, which only matters deep inside an obstacle), the boolean
-        ``(..., N)`` "sensed" mask, and the signed distance to the closest obstacle
-        ``(..., N)`` (``+inf`` with no obstacle).
-    """
-    point, sd = closest_boundary(obstacles, pos)
-    sensed = sd <= obstacle_range
-    rel = np.where(sensed[..., None], point - pos, 0.0)
-    return np.clip(rel, -obstacle_range, obstacle_range), sensed, sd
-
-
 def clearance_term(signed_distance: np.ndarray, safety_margin: float,
                    contact_penalty: float) -> np.ndarray:
     """Clearance reward ``(..., N)``: ``-contact_penalty`` on contact (σ <= 0),

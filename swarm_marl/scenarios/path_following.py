@@ -121,10 +121,10 @@ from swarm_marl.core._validate import check_real
 from swarm_marl.core.context import LocalGraph
 from swarm_marl.core.geometry import barycenter
 from swarm_marl.core.guidance import GuidanceGains, frenet_errors, guidance_step
-from swarm_marl.core.obstacles import ObstacleSet, box_query
+from swarm_marl.core.obstacles import ObstacleSet, box_query, sense_obstacles
 from swarm_marl.core.paths import Path, make_path
 from swarm_marl.scenarios.base import ObsField, Scenario, ScenarioParams, SwarmState
-from swarm_marl.scenarios.obstacles import clearance_term, sense_obstacles
+from swarm_marl.scenarios.obstacles import clearance_term
 from swarm_marl.scenarios.registry import register
 
 __all__ = ["PathObstacle", "PathFollowingParams", "PathFollowing"]
