@@ -11,13 +11,15 @@ inter-robot distance over time.
     python -m train.compare --scenario obstacles --total-timesteps 2000000 --eval-seeds 20
     python -m train.compare --algo sac --n-agents 6
     python -m train.compare --model runs/<run>/model.zip      # skip training, compare a model
+
+Progress bars (training and evaluation) show by default when stderr is a terminal and stay off
+when it is not (logs, CI); ``--progress`` forces them on, ``--quiet`` off.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 import warnings
@@ -26,10 +28,10 @@ from pathlib import Path
 import numpy as np
 
 import swarm_marl
-from train.common_io import atomic_write_text
+from train.common_io import atomic_write, atomic_write_text
 from train.evaluate import PolicySpec, evaluate, markdown_table, summarize
 
-__all__ = ["main", "applicable_baselines"]
+__all__ = ["main", "parse_args", "applicable_baselines"]
 
 #: columns of the report table, in order (those a scenario does not report are dropped)
 COLUMNS = ["return", "radius_final", "e_norm_final", "bound_3_3_2", "within_bound",
@@ -122,9 +124,8 @@ def plot_all(out: Path, curve, runs: dict[str, dict]) -> list[str]:
 
     def save(fig, name):
         FigureCanvasAgg(fig)
-        tmp = out / f".{name}.tmp.png"
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
-        os.replace(tmp, out / name)
+        atomic_write(out / name, lambda f: fig.savefig(f, format="png", dpi=110,
+                                                        bbox_inches="tight"))
         names.append(name)
 
     steps, values = curve
@@ -175,7 +176,18 @@ def plot_all(out: Path, curve, runs: dict[str, dict]) -> list[str]:
     return names
 
 
-def main(argv: list[str] | None = None) -> dict:
+def _progress_by_default() -> bool:
+    # SB3's progress bar needs tqdm and rich (the 'train' extra); without them stay quiet
+    # rather than fail, unless --progress asks for it
+    if not sys.stderr.isatty():
+        return False
+    import importlib.util
+
+    return all(importlib.util.find_spec(m) is not None for m in ("tqdm", "rich"))
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line; ``progress`` is resolved to a bool (see the module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", default="aggregation", choices=swarm_marl.scenario_names())
     ap.add_argument("--algo", default="ppo", choices=["ppo", "sac"])
@@ -190,8 +202,19 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--model", default=None, help="compare this trained model instead of training")
     ap.add_argument("--baselines", default=None, help="comma list (default: every applicable one)")
     ap.add_argument("--name", default=None, help="run folder name under runs/")
-    ap.add_argument("--progress", action="store_true", help="progress bars")
+    shown = ap.add_mutually_exclusive_group()
+    shown.add_argument("--progress", dest="progress", action="store_true", default=None,
+                       help="progress bars for training and evaluation (default: when stderr "
+                            "is a terminal)")
+    shown.add_argument("--quiet", dest="progress", action="store_false", help="no progress bars")
     args = ap.parse_args(argv)
+    if args.progress is None:
+        args.progress = _progress_by_default()
+    return args
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parse_args(argv)
 
     env_kwargs = {**json.loads(args.env_kwargs), "n_agents": args.n_agents,
                   "max_cycles": args.max_cycles}
