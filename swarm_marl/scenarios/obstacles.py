@@ -96,8 +96,9 @@ All :class:`~swarm_marl.scenarios.base.ScenarioParams` fields (as in ``aggregati
   (lateral half-width of the random field; default ``s + 4``): the random layout;
 * ``start_center=None`` (origin), ``goal=None`` (default ``start_center + (2s + goal_radius +
   5)·e_x``, so the goal is clear of the start box for any n), ``goal_radius=2.0``;
-* ``obstacle_range=1.0`` (r_o, 0 < r_o <= visibility_radius), ``safety_margin=0.3``
-  (0 <= m <= r_o), ``contact_penalty=10.0``;
+* ``obstacle_range=None`` (r_o, 0 < r_o <= visibility_radius; default ``visibility_radius / 3``,
+  1.0 at r = 3), ``safety_margin=None`` (0 <= m <= r_o; default ``0.3·r_o``, 0.3 at r = 3),
+  ``contact_penalty=10.0``;
 * ``goal_distance_clip=None`` (D; default ``2(||goal - start_center|| + s·sqrt(d))``).
 
 Version history
@@ -126,6 +127,7 @@ __all__ = [
     "clearance_term",
     "random_obstacle_field",
     "resolve_obstacle_set",
+    "resolve_sensing",
 ]
 
 #: keys of the per-swarm obstacle arrays in ``SwarmState.extras`` (leading axis B)
@@ -154,6 +156,31 @@ def clearance_term(signed_distance: np.ndarray, safety_margin: float,
         frac = (safety_margin - np.where(inside, sd, safety_margin)) / safety_margin
         out = np.where(inside, -frac * frac, out)
     return np.where(sd <= 0, -float(contact_penalty), out)
+
+
+def resolve_sensing(obstacle_range: float | None, safety_margin: float | None,
+                    visibility_radius: float) -> tuple[float, float]:
+    """The obstacle-sensing range r_o and the safety margin m of an obstacle-aware scenario.
+
+    ``None`` derives the value from the others, so it fits whatever the user set:
+    ``r_o = visibility_radius / 3`` (1.0 at the default r = 3) and ``m = 0.3·r_o`` (0.3).
+    An explicit value is checked, with a message naming it: ``0 < r_o <= visibility_radius``,
+    ``0 <= m <= r_o``.
+    """
+    if obstacle_range is None:
+        r_o = visibility_radius / 3.0
+    else:
+        r_o = check_real("obstacle_range", obstacle_range, low=0.0, low_open=True)
+        if r_o > visibility_radius:
+            raise ValueError(f"obstacle_range must be in (0, visibility_radius] = (0, "
+                             f"{visibility_radius:g}] (a robot senses obstacles no farther than "
+                             f"robots), got {r_o:g}")
+    if safety_margin is None:
+        return r_o, 0.3 * r_o
+    m = check_real("safety_margin", safety_margin, low=0.0)
+    if m > r_o:
+        raise ValueError(f"safety_margin must be in [0, obstacle_range] = [0, {r_o:g}], got {m:g}")
+    return r_o, m
 
 
 def resolve_obstacle_set(value: Any, dim: int, name: str = "obstacles") -> ObstacleSet:
@@ -290,12 +317,18 @@ class ObstaclesParams(ScenarioParams):
         goal: goal centre ``(d,)``; ``None`` means ``start_center + (2·spread + goal_radius +
             5)·e_x``. The goal ball must not overlap the start box.
         goal_radius: radius of the goal region (> 0).
-        obstacle_range: obstacle-sensing range r_o, 0 < r_o <= visibility_radius.
+        obstacle_range: obstacle-sensing range r_o, 0 < r_o <= visibility_radius; ``None``
+            means ``visibility_radius / 3`` (1.0 at the default r = 3).
         safety_margin: clearance below which the ``clearance`` penalty starts,
-            0 <= m <= obstacle_range.
+            0 <= m <= obstacle_range; ``None`` means ``0.3·obstacle_range`` (0.3 by default).
         contact_penalty: penalty on contact, signed distance <= 0 (>= 0).
         goal_distance_clip: upper bound D of the ``goal_distance`` observation; ``None``
             means ``2(||goal - start_center|| + spread·sqrt(d))``.
+
+    Derived defaults: a field left to ``None`` is worked out from the fields it depends on
+    (the rule is given with each field), so it always fits the other settings; only a value
+    given explicitly can be refused. :meth:`replace` works the derived fields out again from
+    the new values (an explicit value is kept).
     """
 
     max_cycles: int = 800
@@ -309,15 +342,21 @@ class ObstaclesParams(ScenarioParams):
     start_center: Any = None
     goal: Any = None
     goal_radius: float = 2.0
-    obstacle_range: float = 1.0
-    safety_margin: float = 0.3
+    obstacle_range: float | None = None
+    safety_margin: float | None = None
     contact_penalty: float = 10.0
     goal_distance_clip: float | None = None
+
+    #: fields whose ``None`` is worked out from the others (see the class docstring)
+    DERIVED_FIELDS = ("field_half_width", "goal", "obstacle_range", "safety_margin",
+                      "goal_distance_clip")
 
     DEFAULT_REWARD_WEIGHTS = {**ScenarioParams.DEFAULT_REWARD_WEIGHTS,
                               "clearance": 1.0, "progress": 1.0}
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "_derived",
+                           frozenset(k for k in self.DERIVED_FIELDS if getattr(self, k) is None))
         super().__post_init__()
         s = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
         d = self.dim
@@ -348,16 +387,21 @@ class ObstaclesParams(ScenarioParams):
             raise ValueError(f"goal must lie farther than goal_radius + init spread·sqrt(d) = "
                              f"{need:.4g} from start_center (the goal region would overlap the "
                              f"start box), got distance {sep:.4g}")
-        s("obstacle_range", check_real("obstacle_range", self.obstacle_range, low=0.0,
-                                       high=self.visibility_radius, low_open=True))
-        s("safety_margin", check_real("safety_margin", self.safety_margin, low=0.0,
-                                      high=self.obstacle_range))
+        r_o, m = resolve_sensing(self.obstacle_range, self.safety_margin, self.visibility_radius)
+        s("obstacle_range", r_o)
+        s("safety_margin", m)
         s("contact_penalty", check_real("contact_penalty", self.contact_penalty, low=0.0))
         if self.goal_distance_clip is None:
             s("goal_distance_clip", 2.0 * (sep + self.spread * math.sqrt(d)))
         else:
             s("goal_distance_clip", check_real("goal_distance_clip", self.goal_distance_clip,
                                                low=0.0, low_open=True))
+
+    def replace(self, **changes: Any) -> "ObstaclesParams":
+        """A copy with some fields changed (validated again); the fields that were derived
+        (left to ``None``) are derived again from the new values unless given."""
+        again = {k: None for k in getattr(self, "_derived", ()) if k not in changes}
+        return super().replace(**again, **changes)
 
 
 # ---------------------------------------------------------------------------------------------

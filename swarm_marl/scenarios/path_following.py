@@ -88,21 +88,24 @@ must be 2, ``max_cycles`` defaults to 1000), plus
 
 * ``path="circle"``: a spec accepted by :func:`~swarm_marl.core.paths.make_path` (default CCW
   circle of radius 15 around the origin);
-* ``guidance_speed=0.4`` (U, 0 < U <= max_speed), ``k1=1.0``, ``k2=1.0``, ``k_phi=0.4``,
-  ``psi_a=π/4`` (0 < ψ_a < π/2): the guidance gains;
+* ``guidance_speed=None`` (U, 0 < U <= max_speed; default ``0.4·max_speed``, 0.4 at k = 1),
+  ``k1=1.0``, ``k2=1.0``, ``k_phi=0.4``, ``psi_a=π/4`` (0 < ψ_a < π/2): the guidance gains;
 * ``start_abscissa=0.0``, ``start_offset=-3.0``;
 * ``path_error_clip=10.0`` (E);
 * ``path_obstacle=None``: ``None`` or a dict / :class:`PathObstacle` with ``s`` (abscissa of
   the disc centre's foot point; default ``start_abscissa + 10``), ``radius`` (1.0) and
   ``offset`` (lateral offset along the left normal, 0.0); it must not overlap the start box;
-* ``obstacle_range=1.0`` (r_o <= visibility_radius), ``safety_margin=0.3``,
-  ``contact_penalty=10.0``.
+* ``obstacle_range=None`` (r_o <= visibility_radius; default ``visibility_radius / 3``),
+  ``safety_margin=None`` (m <= r_o; default ``0.3·r_o``), ``contact_penalty=10.0``.
+
+A ``None`` default is derived from the parameters it depends on, so it fits whatever else is
+set; only a value given explicitly can be refused (with a message naming it).
 
 The thesis' values of U, k_1, k_2, k_φ, ψ_a, a, b, c and r for the USV runs are unknown [U]
 (spec §4.2). The defaults scale the spec's verified test (R = 60 m, k_φ = 0.1 /m, U = 1 m/s,
 a = 0.01, b = 0.2, c = 25) down to the env's interaction (a = 0.5, b = 2, c = 1, δ ≈ 1.18,
-r = 3) and max speed k = 1: lengths by 1/4 (R = 15, k_φ = 0.4), U = 0.4 so the swarm law
-Σ g + u_g stays below k near equilibrium (|Σ g| <= 0.6 leaves room for cohesion).
+r = 3) and max speed k = 1: lengths by 1/4 (R = 15, k_φ = 0.4), U = 0.4·k so the swarm law
+Σ g + u_g stays below k near equilibrium (|Σ g| <= 0.6·k leaves room for cohesion).
 
 Version history
 ---------------
@@ -124,7 +127,7 @@ from swarm_marl.core.guidance import GuidanceGains, frenet_errors, guidance_step
 from swarm_marl.core.obstacles import ObstacleSet, box_query, sense_obstacles
 from swarm_marl.core.paths import Path, make_path
 from swarm_marl.scenarios.base import ObsField, Scenario, ScenarioParams, SwarmState
-from swarm_marl.scenarios.obstacles import clearance_term
+from swarm_marl.scenarios.obstacles import clearance_term, resolve_sensing
 from swarm_marl.scenarios.registry import register
 
 __all__ = ["PathObstacle", "PathFollowingParams", "PathFollowing"]
@@ -159,7 +162,7 @@ class PathFollowingParams(ScenarioParams):
 
     Args:
         path: a path spec for :func:`~swarm_marl.core.paths.make_path` (resolved to a Path).
-        guidance_speed: U = |u_g|, 0 < U <= max_speed.
+        guidance_speed: U = |u_g|, 0 < U <= max_speed; ``None`` means ``0.4·max_speed``.
         k1, k2, k_phi: guidance gains (> 0).
         psi_a: approach angle, 0 < ψ_a < π/2.
         start_abscissa: abscissa s_a of the start box's foot point.
@@ -167,14 +170,20 @@ class PathFollowingParams(ScenarioParams):
         path_error_clip: bound E of the ``path_error`` observation and scale of the
             ``cross_track`` / ``along_track`` rewards (> 0).
         path_obstacle: ``None``, a :class:`PathObstacle` or a dict of its fields.
-        obstacle_range: obstacle-sensing range r_o, 0 < r_o <= visibility_radius.
-        safety_margin: clearance penalty margin, 0 <= m <= obstacle_range.
+        obstacle_range: obstacle-sensing range r_o, 0 < r_o <= visibility_radius; ``None``
+            means ``visibility_radius / 3`` (1.0 at the default r = 3).
+        safety_margin: clearance penalty margin, 0 <= m <= obstacle_range; ``None`` means
+            ``0.3·obstacle_range``.
         contact_penalty: penalty on contact (>= 0).
+
+    Derived defaults: a field left to ``None`` (and ``path_obstacle.s``) is worked out from the
+    fields it depends on, so it always fits the other settings; only a value given explicitly
+    can be refused. :meth:`replace` works the derived fields out again from the new values.
     """
 
     max_cycles: int = 1000
     path: Any = "circle"
-    guidance_speed: float = 0.4
+    guidance_speed: float | None = None
     k1: float = 1.0
     k2: float = 1.0
     k_phi: float = 0.4
@@ -183,21 +192,36 @@ class PathFollowingParams(ScenarioParams):
     start_offset: float = -3.0
     path_error_clip: float = 10.0
     path_obstacle: Any = None
-    obstacle_range: float = 1.0
-    safety_margin: float = 0.3
+    obstacle_range: float | None = None
+    safety_margin: float | None = None
     contact_penalty: float = 10.0
+
+    #: fields whose ``None`` is worked out from the others (see the class docstring)
+    DERIVED_FIELDS = ("guidance_speed", "obstacle_range", "safety_margin")
 
     DEFAULT_REWARD_WEIGHTS = {**ScenarioParams.DEFAULT_REWARD_WEIGHTS,
                               "cross_track": 1.0, "along_track": 0.5, "clearance": 1.0}
 
     def __post_init__(self) -> None:
+        derived = {k for k in self.DERIVED_FIELDS if getattr(self, k) is None}
+        ob = self.path_obstacle
+        ob_s = ob.get("s") if isinstance(ob, Mapping) else getattr(ob, "s", None)
+        if ob is not None and ob_s is None:
+            derived.add("path_obstacle.s")
+        object.__setattr__(self, "_derived", frozenset(derived))
         super().__post_init__()
         s = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
         if self.dim != 2:
             raise ValueError(f"path_following is planar: dim must be 2, got {self.dim}")
         s("path", make_path(self.path))
-        s("guidance_speed", check_real("guidance_speed", self.guidance_speed, low=0.0,
-                                       high=self.max_speed, low_open=True))
+        if self.guidance_speed is None:
+            s("guidance_speed", 0.4 * self.max_speed)
+        else:
+            U = check_real("guidance_speed", self.guidance_speed, low=0.0, low_open=True)
+            if U > self.max_speed:
+                raise ValueError(f"guidance_speed must be in (0, max_speed] = (0, "
+                                 f"{self.max_speed:g}] (the robots could not keep up), got {U:g}")
+            s("guidance_speed", U)
         # validates k1, k2, k_phi, psi_a (messages name them)
         gains = GuidanceGains(self.guidance_speed, self.k1, self.k2, self.k_phi, self.psi_a)
         for name in ("k1", "k2", "k_phi", "psi_a"):
@@ -206,12 +230,10 @@ class PathFollowingParams(ScenarioParams):
         s("start_offset", check_real("start_offset", self.start_offset))
         s("path_error_clip", check_real("path_error_clip", self.path_error_clip, low=0.0,
                                         low_open=True))
-        s("obstacle_range", check_real("obstacle_range", self.obstacle_range, low=0.0,
-                                       high=self.visibility_radius, low_open=True))
-        s("safety_margin", check_real("safety_margin", self.safety_margin, low=0.0,
-                                      high=self.obstacle_range))
+        r_o, m = resolve_sensing(self.obstacle_range, self.safety_margin, self.visibility_radius)
+        s("obstacle_range", r_o)
+        s("safety_margin", m)
         s("contact_penalty", check_real("contact_penalty", self.contact_penalty, low=0.0))
-        ob = self.path_obstacle
         if ob is not None:
             if isinstance(ob, Mapping):
                 unknown = sorted(set(ob) - {"s", "radius", "offset"})
@@ -236,6 +258,17 @@ class PathFollowingParams(ScenarioParams):
                                  f"{np.round(self.start_center, 3).tolist()} (with a gap of "
                                  f"{gap:g}): move it along the path (s) or change "
                                  "start_offset / start_abscissa")
+
+    def replace(self, **changes: Any) -> "PathFollowingParams":
+        """A copy with some fields changed (validated again); the fields that were derived
+        (left to ``None``) are derived again from the new values unless given."""
+        derived = getattr(self, "_derived", frozenset())
+        again: dict[str, Any] = {k: None for k in derived & set(self.DERIVED_FIELDS)
+                                 if k not in changes}
+        ob = self.path_obstacle
+        if "path_obstacle.s" in derived and "path_obstacle" not in changes:
+            again["path_obstacle"] = PathObstacle(None, ob.radius, ob.offset)
+        return super().replace(**again, **changes)
 
     @property
     def gains(self) -> GuidanceGains:
