@@ -1,11 +1,12 @@
-"""Theorem bounds of the thesis: cohesion radii and finite entry times (spec §2, §3, §5, §6, §10).
+"""Theorem bounds of the thesis: cohesion radii and finite entry times (docs/theory.md §3.2-§4.2, §10).
 
 Pure functions of scalars or arrays (they broadcast over batch axes). Each docstring names the
-equation and its provenance: **[T]** read in the thesis (symbols restored as in spec §10.1),
-**[L]** literature (Gazi-Passino), **[R]** reconstructed in the spec (derivation there,
-verified numerically).
+equation and its provenance: **[T]** read in the thesis (symbols restored as in theory §10.1),
+**[L]** literature (Gazi-Passino), **[R]** reconstructed for a part the thesis text is missing
+(derivation in docs/theory.md, verified numerically), **[U]** unknown (a documented choice, not
+the thesis' value); docs/theory.md §0.1 explains the tags.
 
-Symbols (spec §1): ``n`` robots, ``a`` the linear attraction gain (``α`` in A4), ``β`` the
+Symbols (theory §3.1): ``n`` robots, ``a`` the linear attraction gain (``α`` in A4), ``β`` the
 repulsion bound (A3: ``ρ g_r(ρ) <= β``; A3b: ``g_r(ρ) <= β/ρ²``), ``Δ_max`` the maximum degree,
 ``|E|`` the number of undirected edges, ``λ_2`` the algebraic connectivity, ``e`` the stacked
 deviations from the barycenter, ``||e||`` their Euclidean norm.
@@ -117,7 +118,7 @@ def graph_quantities(pos: np.ndarray, radius: float | None = None,
 
 
 def deviation_norm(pos: np.ndarray) -> np.ndarray:
-    """``||e|| = sqrt(Σ_i ||x_i - x̄||²)`` for positions ``(..., N, d)`` (spec §1)."""
+    """``||e|| = sqrt(Σ_i ||x_i - x̄||²)`` for positions ``(..., N, d)`` (theory §3.1)."""
     e = deviations(np.asarray(pos, float))
     return np.sqrt(np.einsum("...ik,...ik->...", e, e))
 
@@ -130,7 +131,7 @@ def gazi_passino_radius(beta, a, n=None):
 
     Every robot enters and stays in ``||x_i - x̄|| <= ε`` (linear attraction ``g_a = a``,
     bounded repulsion A3). The sharper radius follows from
-    ``V̇_i <= -a n ||e_i||² + (n-1) β ||e_i||`` (spec §2).
+    ``V̇_i <= -a n ||e_i||² + (n-1) β ||e_i||`` (theory §3.2).
     """
     beta, a = _pos(beta, "beta"), _pos(a, "a")
     if n is None:
@@ -165,7 +166,7 @@ def unbounded_rms_bound(a, b, n=None):
     """Thm 3.2.3 [T]: ``e_rms <= sqrt(b/(2a))``; with ``n`` the sharper ``sqrt((n-1)b/(2na))`` [R].
 
     For ``g_a >= a`` and ``g_r = b/ρ²`` (complete graph). With ``g_a ≡ a`` exactly the sharper
-    value holds **with equality** at every equilibrium (spec §2).
+    value holds **with equality** at every equilibrium (theory §3.2).
     """
     a, b = _pos(a, "a"), _pos(b, "b")
     if n is None:
@@ -193,7 +194,7 @@ def local_bound(beta, delta_max, n, lambda2_ga):
 def local_bound_linear(beta, a, delta_max, n, lambda2):
     """Eq. (3.3.22) [T]: linear attraction ``g_a = a``: ``||e|| <= β Δ_max sqrt(n) / (a λ_2(L_G))``.
 
-    Also the rigorous equilibrium check of the saturated law (spec §5.2, [R]): its equilibria
+    Also the rigorous equilibrium check of the saturated law (theory §4.1.2, [R]): its equilibria
     are those of the unsaturated law, so at convergence this bound holds on the final graph.
     """
     a = _pos(a, "a")
@@ -204,7 +205,7 @@ def unbounded_local_bound(beta, alpha, num_edges, lambda2, printed: bool = False
     """Thm 3.3.3 / 3.3.5, Eq. (3.3.35): ``||e|| <= sqrt(β |E| / (α λ_2(L_G)))``.
 
     The extraction prints ``sqrt(|E| / λ_2(L_G))`` [T]; the constants α (A4) and β (A3b) are
-    restored from the derivation ``V̇ <= -α λ_2 ||e||² + β|E|`` [R] (spec §3.1, §10.1). For
+    restored from the derivation ``V̇ <= -α λ_2 ||e||² + β|E|`` [R] (theory §3.3.1, §10.1). For
     ``g_a = a``, ``g_r = b/ρ²``: ``α = a``, ``β = b``.
 
     Args:
@@ -222,7 +223,7 @@ def unbounded_local_bound(beta, alpha, num_edges, lambda2, printed: bool = False
 
 
 def complete_graph_unbounded_bound(beta, alpha, n):
-    """Remark 3.3.2, corrected (spec §10.1) [R]: ``||e|| <= sqrt(β (n-1) / (2α))``.
+    """Remark 3.3.2, corrected (theory §10.1) [R]: ``||e|| <= sqrt(β (n-1) / (2α))``.
 
     On the complete graph ``|E| = n(n-1)/2`` and ``λ_2 = n``. With ``g_a ≡ a`` and
     ``g_r = b/ρ²`` the bound is tight at equilibrium (``1.5000`` for n=10, a=1, b=0.5).
@@ -232,17 +233,17 @@ def complete_graph_unbounded_bound(beta, alpha, n):
 
 
 def printed_remark_3_3_2(n):
-    """Remark 3.3.2 as the extraction prints it, ``sqrt(n/2)`` [T] (wrong: see spec §10.1)."""
+    """Remark 3.3.2 as the extraction prints it, ``sqrt(n/2)`` [T] (wrong: see theory §10.1)."""
     return _out(np.sqrt(_n(n) / 2.0))
 
 
 def finite_time_radius(beta, delta, n, lambda_min):
-    """Spec §3.2 [R]: ``ρ = β Δ sqrt(n) / λ_min`` with ``λ_min <= a λ_2(L_G(t))``, ``Δ >= Δ_max(t)``."""
+    """Theory §3.3.3 [R]: ``ρ = β Δ sqrt(n) / λ_min`` with ``λ_min <= a λ_2(L_G(t))``, ``Δ >= Δ_max(t)``."""
     return local_bound(beta, delta, n, lambda_min)
 
 
 def finite_time_entry(e0_norm, rho, lambda_min, theta=0.5):
-    """Spec §3.2 / §5.3 [R]: entry time bound into ``||e|| <= (1+θ)ρ``.
+    """Theory §3.3.3 / §4.1.3 [R]: entry time bound into ``||e|| <= (1+θ)ρ``.
 
     ``t* = (1+θ)/(2 λ_min θ) · ln(||e(0)||² / ((1+θ)ρ)²)``, clipped at 0 (already inside).
     Whenever ``||e|| >= (1+θ)ρ``, ``V̇ <= -2 λ_min θ/(1+θ) V`` with ``V = ½||e||²``.
@@ -267,7 +268,7 @@ def finite_time_entry(e0_norm, rho, lambda_min, theta=0.5):
 # ---------------------------------------------------------------------------------------------
 def attraction_laplacian(interaction: Interaction, pos: np.ndarray, adj: np.ndarray,
                          u: np.ndarray, k: float) -> np.ndarray:
-    """The non-symmetric ``L_{h_a}`` of Thm 4.1.2 (spec §5.2) [R].
+    """The non-symmetric ``L_{h_a}`` of Thm 4.1.2 (theory §4.1.2) [R].
 
     Edge weight as seen by robot i: ``h_a(i,j) = k g_a(||x_i - x_j||) / (1 + ||u_i||)``, i.e.
     ``L_{h_a} = k diag(1/(1 + ||u_i||)) L_{g_a,G}`` (row i scaled by robot i's saturation).
@@ -289,7 +290,7 @@ def attraction_laplacian(interaction: Interaction, pos: np.ndarray, adj: np.ndar
 
 
 def symmetric_part_mu(lap: np.ndarray) -> np.ndarray:
-    """``μ``: smallest eigenvalue of ``½(L + Lᵀ)`` restricted to ``1^⊥`` (spec §5.2, §10.5) [R].
+    """``μ``: smallest eigenvalue of ``½(L + Lᵀ)`` restricted to ``1^⊥`` (theory §4.1.2, §10.5) [R].
 
     The safe reading of "λ_2(L_{h_a})" for the non-symmetric ``L_{h_a}``: ``eᵀ(L⊗I)e >= μ||e||²``
     for every centred ``e``. For a symmetric Laplacian it equals λ_2. May be ``<= 0`` (then the
@@ -314,16 +315,16 @@ def symmetric_part_mu(lap: np.ndarray) -> np.ndarray:
 def saturated_printed_bound(beta, n, lambda2_ha):
     """Thm 4.1.2 as printed: ``||x - x̄|| <= β (n-1) / λ_2(L_{h_a,G(t)})`` [T, constant β restored].
 
-    Read ``λ_2(L_{h_a})`` as :func:`symmetric_part_mu` (spec §10.5). At a converged state
+    Read ``λ_2(L_{h_a})`` as :func:`symmetric_part_mu` (theory §10.5). At a converged state
     ``1 + ||u_i|| = 1``, so ``L_{h_a} = k a L_G`` and the value is ``β(n-1)/(k a λ_2(L_G))``.
     Whether the printed form absorbs ``k`` and ``sqrt(n)`` is unknown [U]; use
-    :func:`local_bound_linear` (the §5.2 equilibrium bound) for hard assertions.
+    :func:`local_bound_linear` (the equilibrium bound of theory §4.1.2) for hard assertions.
     """
     return _out(_pos(beta, "beta") * (_n(n) - 1) / _lambda(lambda2_ha, "lambda2_ha"))
 
 
 def saturated_reconstructed_bound(beta, n, k, mu, delta=None):
-    """Thm 4.1.2, reconstructed derivation (spec §5.2) [R]: ``||e|| <= k β Δ sqrt(n) / μ``.
+    """Thm 4.1.2, reconstructed derivation (theory §4.1.2) [R]: ``||e|| <= k β Δ sqrt(n) / μ``.
 
     ``Δ`` defaults to ``n - 1`` (the thesis' ``D_i <= n-1``); ``μ`` is the lower bound of the
     ``L_{h_a}`` quadratic form (:func:`symmetric_part_mu`).
@@ -334,7 +335,7 @@ def saturated_reconstructed_bound(beta, n, k, mu, delta=None):
 
 
 def saturation_factor_bound(a, radius, beta, delta_max):
-    """Spec §5.3 [R]: ``1 + ||u_i|| <= s̄ = 1 + Δ_max (a r + β)`` under local interaction.
+    """Theory §4.1.3 [R]: ``1 + ||u_i|| <= s̄ = 1 + Δ_max (a r + β)`` under local interaction.
 
     Every neighbour is within ``r``, so ``||u_i|| <= D_i (a r + β)`` (bounded repulsion A3).
     """
@@ -343,17 +344,17 @@ def saturation_factor_bound(a, radius, beta, delta_max):
 
 
 def saturated_lambda_min_estimate(k, a, lambda2, sbar):
-    """Spec §5.3 [R]: ``k a λ_2(L_G) / s̄``, the attraction rate when the ``s_i`` are nearly equal.
+    """Theory §4.1.3 [R]: ``k a λ_2(L_G) / s̄``, the attraction rate when the ``s_i`` are nearly equal.
 
     Every weight satisfies ``h_a >= k a / s̄``, but because ``L_{h_a}`` is not symmetric this is
-    **not** a rigorous lower bound of its quadratic form (spec §10.5); use
+    **not** a rigorous lower bound of its quadratic form (theory §10.5); use
     :func:`symmetric_part_mu` along the run for an assertion.
     """
     return _out(_pos(k, "k") * _pos(a, "a") * _lambda(lambda2) / _pos(sbar, "sbar"))
 
 
 def saturated_finite_time_radius(beta, n, k, lambda_min, delta=None):
-    """Spec §5.3 [R]: ``ρ = k β Δ sqrt(n) / λ_min`` (``Δ`` defaults to ``n - 1``).
+    """Theory §4.1.3 [R]: ``ρ = k β Δ sqrt(n) / λ_min`` (``Δ`` defaults to ``n - 1``).
 
     Use with :func:`finite_time_entry`; ``λ_min`` is a uniform lower bound of the ``L_{h_a}``
     quadratic form along the run (e.g. ``min_t μ(t)``, or ``k a λ_2 / s̄``).
@@ -365,7 +366,7 @@ def saturated_finite_time_radius(beta, n, k, lambda_min, delta=None):
 # Sec. 4.2: refined law with a single virtual robot
 # ---------------------------------------------------------------------------------------------
 def virtual_robot_printed_bound(beta, n, lambda2_ha):
-    """Spec §6, "4.2 analogue" of Thm 4.1.2 [R]: ``||x - x̄|| <= β n / λ_2(L_{h_a,G(t)})``.
+    """Theory §4.2.2, "4.2 analogue" of Thm 4.1.2 [R]: ``||x - x̄|| <= β n / λ_2(L_{h_a,G(t)})``.
 
     One virtual robot per robot raises the repulsion budget from ``β(n-1)`` to ``β n``; ``x̄``
     is the barycenter of the real robots. Same ``k``/``sqrt(n)`` ambiguity as Thm 4.1.2 [U].
@@ -374,7 +375,7 @@ def virtual_robot_printed_bound(beta, n, lambda2_ha):
 
 
 def virtual_robot_equilibrium_bound(beta, beta_o, a, delta_max, n, lambda2):
-    """Spec §6 equilibrium bound [R]: ``||e|| <= (β Δ_max + β_o) sqrt(n) / (a λ_2(L_G))``.
+    """Theory §4.2.2 equilibrium bound [R]: ``||e|| <= (β Δ_max + β_o) sqrt(n) / (a λ_2(L_G))``.
 
     At an equilibrium ``Σ_j g(x_i - x_j) + u_i^o = 0``; ``β_o`` bounds ``||u_i^o||`` (``β`` if the
     virtual repulsion obeys A3; for an unbounded repulsion the measured ``max_i ||u_i^o||``).
@@ -387,5 +388,5 @@ def virtual_robot_equilibrium_bound(beta, beta_o, a, delta_max, n, lambda2):
 
 
 def virtual_robot_saturation_factor_bound(a, radius, beta, delta_max):
-    """Spec §6 (4.2.3) [R]: ``s̄ = 1 + (Δ_max + 1)(a r + β)`` (one more, virtual, neighbour)."""
+    """Theory §4.2.3 [R]: ``s̄ = 1 + (Δ_max + 1)(a r + β)`` (one more, virtual, neighbour)."""
     return saturation_factor_bound(a, radius, beta, np.asarray(delta_max, float) + 1)

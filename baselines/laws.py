@@ -1,4 +1,4 @@
-"""The thesis control laws as pure batched functions (spec §2-§6, §11).
+"""The thesis control laws as pure batched functions (docs/theory.md §3.2-§4.2, §11).
 
 Every law is a pure function of the full state (positions ``(B, N, d)``, optional alive mask
 ``(B, N)``) returning velocities ``(B, N, d)``; nothing is integrated here (see
@@ -12,22 +12,22 @@ law                                  velocity of robot i                        
 ===================================  ================================================  ========
 :func:`gazi_passino`                 ``Σ_{j≠i} g(x_i - x_j)``                          (3.2.1) [T]
 :func:`local_aggregation`            ``Σ_{j∈N_i} g(x_i - x_j)``                        (3.3.1)/(3.3.37) [T]
-:func:`saturated_aggregation`        ``k u_i/(1 + ||u_i||)``, ``u_i = Σ g + Σ_p u^o``    (4.1.1) [T], §5.4 [R]
-:func:`virtual_robot`                ``k (u_i + u_i^o) / (1 + ||u_i + u_i^o||)``        §6, §11.4-5 [R]
+:func:`saturated_aggregation`        ``k u_i/(1 + ||u_i||)``, ``u_i = Σ g + Σ_p u^o``    4.1.1 [T], §4.1.4 [R]
+:func:`virtual_robot`                ``k (u_i + u_i^o) / (1 + ||u_i + u_i^o||)``        §4.2, §11.4-5 [R]
 :func:`swarm_path_following`         ``Σ_{j∈N_i(t)} g(x_i - x_j) + u_g``               (3.4.5) [T]
 ===================================  ================================================  ========
 
-Conventions (spec §11.1): ``g(y) = -y [g_a(||y||) - g_r(||y||)]`` from
+Conventions (theory §11.1): ``g(y) = -y [g_a(||y||) - g_r(||y||)]`` from
 :class:`swarm_marl.core.Interaction`; with the relative position ``q = x_j - x_i`` of a
 neighbour this is ``g(x_i - x_j) = q · (g_a - g_r)(||q||)``.
 
-Obstacles (spec §5.4, §6, §11.4): a *virtual robot* is the closest boundary point ``v`` of a
+Obstacles (theory §4.1.4, §4.2, §11.4): a *virtual robot* is the closest boundary point ``v`` of a
 sensed obstacle (signed distance ``<= r_o``, the obstacle-sensing range). It acts on robot i
 through repulsion only, one-way:
 
 * ``cutoff="smooth"`` (default, [R], not thesis text): ``(x_i - v)·b_o·max(1/ρ² - 1/r_o², 0)``,
-  which vanishes continuously at ``ρ = r_o`` (the hard cut-off chatters, spec §5.4);
-* ``cutoff="hard"``: ``(x_i - v)·b_o/ρ²`` for ``ρ <= r_o``, 0 beyond (the S4 law of spec §8).
+  which vanishes continuously at ``ρ = r_o`` (the hard cut-off chatters, theory §4.1.4);
+* ``cutoff="hard"``: ``(x_i - v)·b_o/ρ²`` for ``ρ <= r_o``, 0 beyond (the S4 law of theory §8).
 
 ``ρ = ||x_i - v||`` is floored at :data:`RHO_FLOOR` so a robot exactly on the boundary gets a
 finite (zero-direction) term instead of NaN. A robot *inside* an obstacle (which the unbounded
@@ -37,7 +37,7 @@ decentralized robot carries no inside/outside bit, so both forms use ``x_i - v``
 ``saturated_aggregation`` with ``per_obstacle=True`` is the 4.1.4 *multiple virtual robots*
 reading (one virtual robot per sensed obstacle, summed); ``virtual_robot`` keeps only the
 closest one (4.2). With a single obstacle both coincide. ``virtual_robot(per_pair=True)`` is
-the alternative 4.2 reading of spec §6 (per-pair saturation ``Σ_j k g/(1 + ||g||)``, which
+the alternative 4.2 reading of theory §4.2.4 (per-pair saturation ``Σ_j k g/(1 + ||g||)``, which
 restores P1 but bounds the speed only by ``k·D_i``); the obstacle term is then saturated on its
 own, ``k u^o/(1 + ||u^o||)`` [U].
 
@@ -76,7 +76,7 @@ __all__ = [
 ]
 
 CUTOFFS = ("smooth", "hard")
-"""Obstacle sensing cut-offs: ``smooth`` (default, spec §11.4) and ``hard`` (spec §8 S4)."""
+"""Obstacle sensing cut-offs: ``smooth`` (default, theory §11.4) and ``hard`` (theory §8 S4)."""
 
 RHO_FLOOR = 1e-9
 """Distance floor (length units) of the obstacle repulsion ``1/ρ²`` (avoids a division by 0)."""
@@ -102,7 +102,7 @@ def neighbor_input(interaction: Interaction, rel: np.ndarray, mask: np.ndarray,
         rel: relative positions ``x_j - x_i``, shape ``(..., K, d)``.
         mask: slot validity ``(..., K)`` (bool or 0/1); empty slots contribute nothing.
         pair_saturation: ``None`` for the plain sum; a gain ``k > 0`` for the per-pair saturated
-            sum ``Σ_j k g/(1 + ||g||)`` (the alternative 4.2 reading, spec §6) [U].
+            sum ``Σ_j k g/(1 + ||g||)`` (the alternative 4.2 reading, theory §4.2.4) [U].
 
     Returns:
         ``u`` of shape ``(..., d)``.
@@ -116,7 +116,7 @@ def neighbor_input(interaction: Interaction, rel: np.ndarray, mask: np.ndarray,
 
 def obstacle_repulsion(rel_o: np.ndarray, active: np.ndarray, obstacle_gain: float,
                        obstacle_range: float, cutoff: str = "smooth") -> np.ndarray:
-    """Repulsion ``u^o`` of virtual robots at relative positions ``v - x_i`` (spec §5.4, §6).
+    """Repulsion ``u^o`` of virtual robots at relative positions ``v - x_i`` (theory §4.1.4, §4.2).
 
     ``smooth``: ``(x_i - v)·b_o·max(1/ρ² - 1/r_o², 0)``; ``hard``: ``(x_i - v)·b_o/ρ²`` for
     ``ρ <= r_o``. Both [R] (the thesis' obstacle repulsion is not in the extraction, [U]).
@@ -149,7 +149,7 @@ def obstacle_potential(rho: np.ndarray, obstacle_gain: float, obstacle_range: fl
 
     ``smooth``: ``b_o [ln(r_o/ρ) + ρ²/(2 r_o²) - 1/2]`` for ``ρ < r_o``; ``hard``:
     ``b_o ln(r_o/ρ)``; both 0 beyond ``r_o`` (so ``U_o`` is continuous). It is the term
-    ``-J_r^o`` added to the Lyapunov function of Thm 4.1.1 in spec §5.4/§6.
+    ``-J_r^o`` added to the Lyapunov function of Thm 4.1.1 in theory §4.1.4/§4.2.
     """
     rho = np.maximum(np.asarray(rho, dtype=float), RHO_FLOOR)
     inside = rho < obstacle_range
@@ -184,13 +184,13 @@ def goal_input(goal_direction: np.ndarray, goal_gain: float,
 
 def saturated_law(u: np.ndarray, k: float, u_obstacle: np.ndarray | None = None,
                   u_pair_saturated: bool = False) -> np.ndarray:
-    """The saturation of Eqs. (4.1.1) / spec §6: ``k (u + u^o) / (1 + ||u + u^o||)``.
+    """The saturation of Eqs. (4.1.1) / theory §4.2: ``k (u + u^o) / (1 + ||u + u^o||)``.
 
     Args:
         u: robot-robot (plus any extra) input ``(..., d)``.
         k: saturation gain (maximum speed) ``> 0``.
         u_obstacle: obstacle input ``(..., d)`` or ``None``.
-        u_pair_saturated: ``u`` is already the per-pair saturated sum (spec §6 alternative):
+        u_pair_saturated: ``u`` is already the per-pair saturated sum (theory §4.2.4 alternative):
             then ``u`` is returned as is and the obstacle term is saturated on its own.
     """
     if u_pair_saturated:
@@ -261,7 +261,7 @@ obstacles.
 def obstacle_inputs(pos: np.ndarray, obstacles: ObstacleSet, obstacle_range: float,
                     obstacle_gain: float, cutoff: str = "smooth",
                     per_obstacle: bool = False) -> np.ndarray:
-    """Obstacle input ``u_i^o`` from the full state (spec §5.4 / §6).
+    """Obstacle input ``u_i^o`` from the full state (theory §4.1.4 / §4.2).
 
     Args:
         pos: positions ``(B, N, d)``.
@@ -362,7 +362,7 @@ def saturated_aggregation(pos: np.ndarray, interaction: Interaction, radius: flo
                           per_obstacle: bool = True, adjacency: np.ndarray | None = None,
                           alive: np.ndarray | None = None,
                           extra_input: np.ndarray | None = None) -> np.ndarray:
-    """Saturated aggregation with local interactions, Eq. (4.1.1) [T], + obstacles (§5.4) [R].
+    """Saturated aggregation with local interactions, Eq. (4.1.1) [T], + obstacles (theory §4.1.4) [R].
 
     ``u_i = Σ_{j∈N_i(t)} g(x_i - x_j) + Σ_{p∈O_i(t)} u^o(p)``, ``ẋ_i = k u_i/(1 + ||u_i||)``,
     so ``||ẋ_i|| < k``. Without obstacles this is exactly Eq. (4.1.1).
@@ -374,8 +374,8 @@ def saturated_aggregation(pos: np.ndarray, interaction: Interaction, radius: flo
         k: saturation gain ``k > 0`` (the maximum speed).
         obstacles: optional :class:`~swarm_marl.core.ObstacleSet`.
         obstacle_range: obstacle-sensing range ``r_o`` (default: ``radius``).
-        obstacle_gain: repulsion gain ``b_o >= 0`` (default 5, spec §8 S4 [U]).
-        cutoff: ``"smooth"`` (default, spec §11.4) or ``"hard"``.
+        obstacle_gain: repulsion gain ``b_o >= 0`` (default 5, theory §8 S4 [U]).
+        cutoff: ``"smooth"`` (default, theory §11.4) or ``"hard"``.
         per_obstacle: one virtual robot per sensed obstacle (4.1.4 reading, default) or only the
             closest one.
         adjacency: optional fixed adjacency (fixed topology, as in Thm 4.1.1's check).
@@ -405,12 +405,12 @@ def virtual_robot(pos: np.ndarray, interaction: Interaction, radius: float, k: f
                   obstacle_gain: float = 5.0, cutoff: str = "smooth", per_pair: bool = False,
                   adjacency: np.ndarray | None = None, alive: np.ndarray | None = None,
                   extra_input: np.ndarray | None = None) -> np.ndarray:
-    """The refined saturated law with a single virtual robot (Sec. 4.2; spec §6, §11.4-§11.5) [R].
+    """The refined saturated law with a single virtual robot (Sec. 4.2; theory §4.2, §11.4-§11.5) [R].
 
     Robot i keeps one virtual robot ``v_i`` = the closest sensed obstacle boundary point
     (signed distance ``<= r_o``); ``u_i^o`` = its repulsion (see the module docstring) and
 
-    * default (total-input saturation, spec §11.5): ``ẋ_i = k (u_i + u_i^o)/(1 + ||u_i + u_i^o||)``;
+    * default (total-input saturation, theory §11.5): ``ẋ_i = k (u_i + u_i^o)/(1 + ||u_i + u_i^o||)``;
     * ``per_pair=True`` [U]: ``ẋ_i = Σ_j k g/(1 + ||g||) + k u_i^o/(1 + ||u_i^o||)``.
 
     Args:
@@ -420,7 +420,7 @@ def virtual_robot(pos: np.ndarray, interaction: Interaction, radius: float, k: f
         k: saturation gain ``k > 0``.
         obstacles: optional :class:`~swarm_marl.core.ObstacleSet` (``None``: Eq. (4.1.1)).
         obstacle_range: ``r_o`` (default: ``radius``).
-        obstacle_gain: ``b_o >= 0`` (default 5, spec §8 S4 [U]).
+        obstacle_gain: ``b_o >= 0`` (default 5, theory §8 S4 [U]).
         cutoff: ``"smooth"`` (default) or ``"hard"``.
         per_pair: per-pair saturation instead of total-input saturation.
         adjacency: optional fixed adjacency.
@@ -457,7 +457,7 @@ def swarm_path_following(pos: np.ndarray, interaction: Interaction, radius: floa
     """Swarm path following, Eq. (3.4.5): ``ẋ_i = Σ_{j∈N_i(t)} g(x_i - x_j) + u_g`` [T].
 
     ``u_g = |u_g| [cos ψ̂, sin ψ̂]`` (Eq. 3.4.6) is the common guidance velocity, computed from
-    the barycenter by :func:`swarm_marl.core.guidance.guidance_step` (spec §4.2).
+    the barycenter by :func:`swarm_marl.core.guidance.guidance_step` (theory §3.4.2).
 
     Args:
         pos: positions ``(B, N, d)``.
@@ -467,7 +467,7 @@ def swarm_path_following(pos: np.ndarray, interaction: Interaction, radius: floa
         alive: optional ``(B, N)`` mask.
         obstacles: optional obstacle field: adds the unsaturated single-virtual-robot repulsion
             ``u_i^o`` (the thesis' method for the obstacle run of Fig. 6.16 is unknown [U]; this
-            is the §5.4 repulsion). It breaks ``dx̄/dt = u_g`` while an obstacle is sensed.
+            is the theory §4.1.4 repulsion). It breaks ``dx̄/dt = u_g`` while an obstacle is sensed.
         obstacle_range: ``r_o`` (default: ``radius``).
         obstacle_gain: ``b_o >= 0``.
         cutoff: ``"smooth"`` (default) or ``"hard"``.

@@ -15,7 +15,7 @@ name                       desired velocity from robot i's observation          
 ``gazi_passino``           ``Σ_j g(x_i - x_j)`` over all others, Eq. (3.2.1)           ``max_neighbors = n-1``
 ``local_aggregation``      ``Σ_{j∈N_i} g(x_i - x_j)``, Eq. (3.3.37)                    neighbours
 ``saturated_aggregation``  ``k u/(1+||u||)``, ``u = Σ g + u^o + goal``, Eq. (4.1.1)    neighbours
-``virtual_robot``          ``k (u + u^o)/(1+||u + u^o||)`` (4.2; spec §6), or per pair  neighbours
+``virtual_robot``          ``k (u + u^o)/(1+||u + u^o||)`` (theory §4.2), or per pair   neighbours
 ``swarm_path_following``   ``Σ_{j∈N_i} g + u_g`` (+ ``u^o``), Eq. (3.4.5)              ``guidance_velocity``
 =========================  ==========================================================  ==================
 
@@ -339,14 +339,14 @@ class _ObstacleMixin:
 
 
 class SaturatedAggregationPolicy(_ObstacleMixin, BaselinePolicy):
-    """Eq. (4.1.1) with the 4.1.4 obstacle term (spec §5.4) and the goal extension.
+    """Eq. (4.1.1) with the 4.1.4 obstacle term (theory §4.1.4) and the goal extension.
 
     Parameters: ``k`` (saturation gain; default the env's max speed), ``r``, ``r_o``
     (default the env's obstacle range), ``b_o`` (5), ``cutoff`` (``"smooth"``/``"hard"``),
     ``goal_gain`` (1 on a goal scenario, else 0), interaction overrides. The observation holds
     only the closest obstacle point, so the 4.1.4 sum over sensed obstacles reduces to it.
     The bounded (exponential) robot-robot repulsion does not keep robots apart when obstacles
-    squeeze the swarm (spec §5.4): collisions between robots are possible in narrow passages.
+    squeeze the swarm (theory §4.1.4): collisions between robots are possible in narrow passages.
     """
 
     name = "saturated_aggregation"
@@ -372,7 +372,7 @@ class SaturatedAggregationPolicy(_ObstacleMixin, BaselinePolicy):
 
 
 class VirtualRobotPolicy(SaturatedAggregationPolicy):
-    """The refined law of 4.2 with a single virtual robot (spec §6, §11.4-§11.5) [R].
+    """The refined law of 4.2 with a single virtual robot (theory §4.2, §11.4-§11.5) [R].
 
     As :class:`SaturatedAggregationPolicy` plus ``per_pair`` (``False``: saturation of the total
     input, default; ``True``: per-pair saturation [U]).
@@ -399,7 +399,7 @@ class SwarmPathFollowingPolicy(_ObstacleMixin, BaselinePolicy):
     """Eq. (3.4.5), ``ẋ_i = Σ_{j∈N_i(t)} g(x_i - x_j) + u_g`` [T], with ``u_g`` observed.
 
     ``u_g`` (Eq. 3.4.6) is the env's ``guidance_velocity`` field: the scenario runs the guidance
-    law on the barycenter centrally (spec §11.7), so the guidance gains are the env's. With
+    law on the barycenter centrally (theory §11.7), so the guidance gains are the env's. With
     obstacle fields (``path_obstacle``) the unsaturated virtual-robot repulsion ``u^o`` is
     added (``avoid_obstacles=True``; the thesis' method for Fig. 6.16 is unknown [U]).
     Parameters: ``r``, ``r_o``, ``b_o``, ``cutoff``, ``avoid_obstacles``, interaction overrides.
@@ -417,7 +417,7 @@ class SwarmPathFollowingPolicy(_ObstacleMixin, BaselinePolicy):
         if given:
             raise ValueError(f"swarm_path_following: the guidance parameters {given} belong to the "
                              "env (the path_following scenario computes u_g from the barycenter "
-                             "and broadcasts it, spec §11.7); set them when creating the env")
+                             "and broadcasts it, theory §11.7); set them when creating the env")
         super().__init__(env, **params)
 
     def _configure(self, params):

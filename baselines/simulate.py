@@ -1,13 +1,13 @@
 """Small-dt simulation of the pure laws, with the quantities the theorems talk about.
 
 :func:`simulate` integrates ``ẋ = law(x)`` by forward Euler, all robots updated synchronously
-from the same snapshot (spec §2, §3 "Discrete form"), for a batch of B swarms at once. The
+from the same snapshot (docs/theory.md §3.2, §3.3.4), for a batch of B swarms at once. The
 returned :class:`Trajectory` holds the positions and applied velocities of every step and
 computes, vectorized over time and swarms, the barycenter, ``||e||``, the Lyapunov function V,
 the proximity graph's connectivity, ``λ_2``, ``Δ_max``, ``|E|``, the speeds and the obstacle
-clearance. :func:`simulate_path_following` adds the virtual-target guidance of spec §4.2.
+clearance. :func:`simulate_path_following` adds the virtual-target guidance of theory §3.4.2.
 
-These runs use the theorems' small ``dt`` (spec §8, §9), not the RL control period.
+These runs use the theorems' small ``dt`` (theory §8, §9), not the RL control period.
 """
 
 from __future__ import annotations
@@ -190,7 +190,7 @@ class Trajectory:
 
         Raises:
             ConnectivityLost: naming the swarms and the first step at which their graph was
-                disconnected (spec §3.3 check 1, §10.4: connectivity is assumed, not
+                disconnected (theory §3.3.4, §10.4: connectivity is assumed, not
                 guaranteed by the laws).
         """
         bad = np.nonzero(~self.always_connected)[0]
@@ -275,7 +275,7 @@ def connected_start(rng: np.random.Generator, batch: int, n: int, half: float, r
 
     Swarms are drawn one at a time from ``rng`` and rejected until connected (and, with
     ``obstacles``, until every robot is farther than ``min_clearance`` from them), so the
-    accepted starts depend only on the seed (spec §3.3: a local-interaction test needs a
+    accepted starts depend only on the seed (theory §3.3.4: a local-interaction test needs a
     connected start).
 
     Returns:
@@ -318,7 +318,7 @@ def _integrate(step_fn, pos0, dt, steps):
         v = step_fn(pos[k], k)
         if not np.all(np.isfinite(v)):
             raise FloatingPointError(f"the law returned a non-finite velocity at step {k}; "
-                                     "lower dt (the inverse-square law is stiff, spec §3)")
+                                     "lower dt (the inverse-square law is stiff, theory §3.3.4)")
         vel[k] = v
         pos[k + 1] = pos[k] + dt * v
     return pos, vel
@@ -335,7 +335,7 @@ def simulate(law: Law, pos0: np.ndarray, dt: float, steps: int, *,
         law: ``law(pos (B, N, d)) -> vel (B, N, d)``, e.g.
             ``functools.partial(baselines.laws.local_aggregation, interaction=g, radius=r)``.
         pos0: initial positions ``(B, N, d)`` (or ``(N, d)``).
-        dt: step length (> 0); use the small dt of spec §8 for theorem checks.
+        dt: step length (> 0); use the small dt of theory §8 for theorem checks.
         steps: number of steps K (>= 1).
         interaction: the law g, for the Lyapunov function V.
         radius: visibility radius of the graph metrics (``None`` and no ``adjacency``: the
@@ -362,7 +362,7 @@ def simulate_path_following(pos0: np.ndarray, interaction: Interaction, radius: 
                             psi0: np.ndarray | None = None, obstacles: ObstacleSet | None = None,
                             obstacle_range: float | None = None, obstacle_gain: float = 5.0,
                             cutoff: str = "smooth") -> Trajectory:
-    """Swarm path following (Eqs. 3.4.5-3.4.6; spec §4.2 "Discrete form").
+    """Swarm path following (Eqs. 3.4.5-3.4.6; theory §3.4.2 "Discrete form").
 
     Each step: the guidance law of :func:`swarm_marl.core.guidance.guidance_step` reads the
     barycenter ``x̄``, the virtual-target abscissa ``s`` and the integrated heading ``ψ̂``

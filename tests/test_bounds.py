@@ -11,7 +11,7 @@ from baselines import bounds, laws
 from swarm_marl.core import Interaction, laplacian, pairwise_distances, proximity_adjacency
 from swarm_marl.core.graphs import algebraic_connectivity
 
-EXP = Interaction("exponential", a=1.0, b=20.0, c=0.2)  # spec §8 S1: δ = 0.774, β = 3.836
+EXP = Interaction("exponential", a=1.0, b=20.0, c=0.2)  # docs/theory.md §8 S1: δ = 0.774, β = 3.836
 PLOT = Interaction("exponential", a=0.5, b=2.0, c=1.0)  # Figs 3.2/3.3: δ = 1.177, β = 0.858
 
 
@@ -40,7 +40,7 @@ def test_gazi_passino_entry_time_hand_example():
 
 
 def test_gazi_passino_inequality_behind_thm_3_2_2(rng):
-    """V̇_i = e_iᵀė_i <= -a n ||e_i||² + (n-1) β ||e_i|| for the complete law (spec §2)."""
+    """V̇_i = e_iᵀė_i <= -a n ||e_i||² + (n-1) β ||e_i|| for the complete law (theory §3.2)."""
     n = 8
     for _ in range(20):
         pos = rng.uniform(-3, 3, size=(1, n, 2))
@@ -57,7 +57,7 @@ def test_unbounded_rms_bound():
 
 
 def test_local_bound_complete_graph_value():
-    # spec §5.2: β Δ sqrt(n)/(a λ2) = 10.9 on the complete graph of 10 robots
+    # theory §4.1.2: β Δ sqrt(n)/(a λ2) = 10.9 on the complete graph of 10 robots
     assert bounds.local_bound_linear(EXP.beta, 1.0, 9, 10, 10.0) == pytest.approx(10.9176, abs=1e-4)
     assert bounds.local_bound(EXP.beta, 9, 10, 10.0) == bounds.local_bound_linear(EXP.beta, 1.0, 9,
                                                                                  10, 10.0)
@@ -111,7 +111,7 @@ def test_attraction_laplacian_and_mu(rng):
 
 
 def test_mu_can_be_negative_for_the_non_symmetric_laplacian():
-    """Spec §10.5: 3-node path, row scalings 100x apart: the quadratic form is indefinite."""
+    """Theory §10.5: 3-node path, row scalings 100x apart: the quadratic form is indefinite."""
     lap = laplacian(np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], bool))
     assert bounds.symmetric_part_mu(lap) == pytest.approx(1.0)
     assert bounds.symmetric_part_mu(np.diag([1.0, 1e-2, 1e-4]) @ lap) < 0
@@ -146,7 +146,7 @@ def test_saturated_lambda_min_estimate():
 
 
 def test_saturation_factor_bound_holds(rng):
-    """||u_i|| <= D_i (a r + β) under local interaction (spec §5.3), so 1 + ||u_i|| <= s̄."""
+    """||u_i|| <= D_i (a r + β) under local interaction (theory §4.1.3), so 1 + ||u_i|| <= s̄."""
     r = 1.5
     for _ in range(20):
         pos = rng.uniform(-2, 2, size=(1, 10, 2))

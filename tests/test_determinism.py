@@ -1,4 +1,4 @@
-"""Seeding: one generator per env, seeded by ``reset(seed)``; no global RNG (STYLE.md).
+"""Seeding: one generator per env, seeded by ``reset(seed)``; no global RNG.
 
 PettingZoo's own ``parallel_seed_test`` stops after one step, so the trajectories here are
 compared over a whole 500-step episode, every output at every step.

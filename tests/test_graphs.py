@@ -1,4 +1,4 @@
-"""Proximity-graph kernels (Sec. 3.1, Eq. 3.1.2; spec §1) against slow references.
+"""Proximity-graph kernels (Sec. 3.1, Eq. 3.1.2; docs/theory.md §3.1) against slow references.
 
 Every kernel is checked against a double loop or networkx/numpy, and batched calls against
 per-swarm calls.

@@ -1,6 +1,6 @@
 """Core kernels against slow double-loop references, and batched against per-swarm calls.
 
-Covers geometry, interactions (spec §1, §11.1-§11.2), saturation (Eq. 4.1.1), neighbour
+Covers geometry, interactions (docs/theory.md §3.1, §11.1-§11.2), saturation (Eq. 4.1.1), neighbour
 selection, reward terms and metrics. Graph kernels are in ``test_graphs.py``, obstacle
 kernels in ``test_obstacles_kernels.py``.
 """
@@ -131,7 +131,7 @@ def test_barycenter_and_deviations(pos, seed):
 
 
 def test_default_interaction_constants_match_spec():
-    """Spec §1.1/§11.3: a=0.5, b=2, c=1 gives δ ≈ 1.177 and β ≈ 0.858."""
+    """Theory §3.1/§11.3: a=0.5, b=2, c=1 gives δ ≈ 1.177 and β ≈ 0.858."""
     it = make_interaction(None)
     assert (it.family, it.a, it.b, it.c) == ("exponential", 0.5, 2.0, 1.0)
     assert it.delta == pytest.approx(math.sqrt(math.log(4.0)))

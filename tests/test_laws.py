@@ -1,4 +1,4 @@
-"""The pure control laws (baselines.laws) against slow double-loop references (spec §2-§6)."""
+"""The pure control laws (baselines.laws) against slow double-loop references (docs/theory.md §3.2-§4.2)."""
 
 from __future__ import annotations
 
@@ -198,7 +198,7 @@ def test_symmetric_laws_have_zero_mean_velocity(pos):
               laws.gazi_passino(pos, INV),
               laws.virtual_robot(pos, EXP, 1.0, 0.5, per_pair=True)):
         np.testing.assert_allclose(v.sum(axis=1), 0.0, atol=1e-12)
-    # the total-input saturation does not preserve it (spec §10.2)
+    # the total-input saturation does not preserve it (theory §10.2)
     sat = laws.saturated_aggregation(pos, EXP, 1.0, 0.5)
     assert np.abs(sat.sum(axis=1)).max() > 1e-3
 
@@ -244,7 +244,7 @@ def test_coincident_robots_give_finite_velocities():
 
 
 # ---------------------------------------------------------------------------------------------
-# obstacle repulsion (spec §5.4, §11.4)
+# obstacle repulsion (theory §4.1.4, §11.4)
 # ---------------------------------------------------------------------------------------------
 def test_smooth_cutoff_vanishes_continuously_at_range():
     r_o, b_o = 0.6, 5.0
@@ -261,7 +261,7 @@ def test_hard_cutoff_jumps_at_range():
     r_o, b_o = 0.6, 5.0
     rel = np.array([[0.6, 0.0], [0.6 + 1e-9, 0.0]])
     rep = laws.obstacle_repulsion(rel, np.ones(2, bool), b_o, r_o, "hard")
-    np.testing.assert_allclose(rep[0], [-b_o / 0.6, 0.0])  # jump of b_o/r_o (spec §5.4)
+    np.testing.assert_allclose(rep[0], [-b_o / 0.6, 0.0])  # jump of b_o/r_o (theory §4.1.4)
     np.testing.assert_array_equal(rep[1], [0.0, 0.0])
 
 

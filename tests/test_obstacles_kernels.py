@@ -1,4 +1,4 @@
-"""Obstacle kernels (thesis Secs. 4.1.4, 4.2; spec §6, §11.4): closest boundary points.
+"""Obstacle kernels (thesis Secs. 4.1.4, 4.2; docs/theory.md §4.2, §11.4): closest boundary points.
 
 The closest point ("virtual robot") must lie on the obstacle boundary and minimise the
 distance to the robot, checked against dense boundary sampling; the signed distance is

@@ -1,4 +1,4 @@
-"""Paths parametrised by arc length and the virtual-target guidance law (spec §4.1, §4.2, §9.14)."""
+"""Paths by arc length and the virtual-target guidance law (docs/theory.md §3.4.1-§3.4.2, §9 item 14)."""
 
 from __future__ import annotations
 
@@ -221,7 +221,7 @@ def test_frenet_errors_known_answer():
 
 
 def _reference_step(path, g, s, psi_hat, xb, dt):
-    """The spec §4.2 "Discrete form" pseudo-code, transcribed line by line, one vehicle."""
+    """The theory §3.4.2 "Discrete form" pseudo-code, transcribed line by line, one vehicle."""
     p = path.point(s)
     psi_p = float(path.tangent_angle(s))
     t = np.array([math.cos(psi_p), math.sin(psi_p)])
@@ -262,10 +262,10 @@ def test_guidance_step_follows_the_discrete_form(name, rng):
 
 
 def test_spec_closed_loop_unicycle_converges():
-    """Spec §4.2 proposed test, guidance alone: x̄ moves exactly with u_g (dx̄/dt = u_g).
+    """Theory §3.4.2 proposed test, guidance alone: x̄ moves exactly with u_g (dx̄/dt = u_g).
 
     R = 60 m CCW circle, start 40 m outside, U = 1, k1 = k2 = 1, k_φ = 0.1, ψ_a = π/4,
-    dt = 0.05, T = 600 s; spec §9.14 bounds |y1|, |s1| < 0.05 m, |ψ̃| < 1e-2 rad.
+    dt = 0.05, T = 600 s; theory §9 item 14 bounds |y1|, |s1| < 0.05 m, |ψ̃| < 1e-2 rad.
     """
     path = Circle(radius=60.0)
     g = GuidanceGains(speed=1.0, k1=1.0, k2=1.0, k_phi=0.1, psi_a=math.pi / 4)
@@ -279,7 +279,7 @@ def test_spec_closed_loop_unicycle_converges():
         xb = xb + dt * ug
         entry = np.where(np.isinf(entry) & (np.abs(info["y1"]) < 0.5), k * dt, entry)
     s1, y1, pt = frenet_errors(path, s, xb, psi)
-    # spec (swarm run): |y1| < 0.5 m after 83 s; the bare unicycle enters within 100 s
+    # theory §3.4.2 (swarm run): |y1| < 0.5 m after 83 s; the bare unicycle enters within 100 s
     assert np.all(entry < 100.0), entry
     assert np.all(np.abs(y1) < 0.05) and np.all(np.abs(s1) < 0.05)
     assert np.all(np.abs(pt) < 1e-2)

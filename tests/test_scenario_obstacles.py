@@ -1,4 +1,4 @@
-"""The ``obstacles`` scenario: API, virtual-robot observations, rewards (spec §5.4, §6, §10.6)."""
+"""The ``obstacles`` scenario: API, virtual-robot observation, rewards (docs/theory.md §4.1.4-§4.2, §10.6)."""
 
 from __future__ import annotations
 
@@ -176,7 +176,7 @@ def test_obstacle_observation_matches_bruteforce_on_random_layouts(rng):
 
 
 def test_far_obstacle_has_no_effect():
-    """Spec §9.10 / §10.6: an obstacle beyond r_o of every robot changes nothing."""
+    """Theory §9 item 10 / §10.6: an obstacle beyond r_o of every robot changes nothing."""
     far = dict(LAYOUT)
     far["disc_centers"] = LAYOUT["disc_centers"] + [[0.0, 200.0]]
     far["disc_radii"] = LAYOUT["disc_radii"] + [3.0]

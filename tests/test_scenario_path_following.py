@@ -1,4 +1,4 @@
-"""The ``path_following`` scenario: guidance broadcast, virtual target, thesis law (spec §4.2)."""
+"""The ``path_following`` scenario: guidance broadcast, virtual target, thesis law (docs/theory.md §3.4.2)."""
 
 from __future__ import annotations
 
@@ -101,7 +101,7 @@ def test_initial_virtual_target_and_start_offset():
 
 
 def test_thesis_swarm_law_follows_the_path():
-    """Eq. (3.4.5) ẋ_i = Σ_j g(x_i − x_j) + u_g under the env's max speed (spec §4.2, §9.14)."""
+    """Eq. (3.4.5) ẋ_i = Σ_j g(x_i − x_j) + u_g under the env's max speed (theory §3.4.2, §9 item 14)."""
     for path in ("circle", WAYPOINTS):
         sc = make_scenario("path_following", n_agents=10, path=path, compute_lambda2=False)
         p = sc.params

@@ -1,6 +1,6 @@
-"""The thesis' theorems as tests (spec §9 items 1-10 and 14), on the spec's scenarios S1-S5.
+"""The thesis' theorems as tests (docs/theory.md §9 items 1-10 and 14), on the scenarios S1-S5 of theory §8.
 
-Every run uses the small dt of spec §8, seeded starts, and a batch of swarms integrated
+Every run uses the small dt of theory §8, seeded starts, and a batch of swarms integrated
 together. The precondition of the connected-graph theorems is checked on every such run
 (``Trajectory.require_connected`` raises ``ConnectivityLost``), never assumed; a run that loses
 connectivity is shown to fail loudly.
@@ -22,7 +22,7 @@ from swarm_marl.core import Interaction, ObstacleSet, interaction_forces, pairwi
 EXP = Interaction("exponential", a=1.0, b=20.0, c=0.2)  # S1/S3/S4: δ = 0.774, β = 3.836
 PLOT = Interaction("exponential", a=0.5, b=2.0, c=1.0)  # thesis Figs 3.2/3.3
 INV = Interaction("inverse_square", a=1.0, b=0.5)  # S2
-SMALL_BETA = Interaction("exponential", a=1.0, b=2.0, c=0.01)  # β = 0.086: non-vacuous §3.2
+SMALL_BETA = Interaction("exponential", a=1.0, b=2.0, c=0.01)  # β = 0.086: non-vacuous theory §3.3.3
 DISC = ObstacleSet(disc_centers=[[0.0, 0.0]], disc_radii=[0.5])  # S4
 THETA = 0.5
 
@@ -86,7 +86,7 @@ def s4_law(cutoff, adjacency=None, obstacles=DISC):
 
 @pytest.fixture(scope="module")
 def s4_smooth(s4_start):
-    """S4 with the smooth cut-off (spec §11.4 default), T=60."""
+    """S4 with the smooth cut-off (theory §11.4 default), T=60."""
     return simulate(s4_law("smooth"), s4_start, 5e-3, 12000, interaction=EXP, radius=1.5,
                     obstacles=DISC, obstacle_potential=(5.0, 0.6, "smooth"))
 
@@ -119,12 +119,12 @@ def test_p1_barycenter_is_stationary_for_the_symmetric_laws(s1, s2, sparse):
 
 
 def test_p1_is_lost_under_saturation(s3):
-    """Spec §5.2 / §10.2: the per-robot gain k/(1+||u_i||) moves the barycenter."""
+    """Theory §4.1 / §10.2: the per-robot gain k/(1+||u_i||) moves the barycenter."""
     assert s3.barycenter_drift.min() > 1e-3
 
 
 def test_p1_is_lost_under_saturation_with_a_fixed_complete_graph():
-    """Spec §10.2: saturation alone (no switching, no limited visibility) breaks P1."""
+    """Theory §10.2: saturation alone (no switching, no limited visibility) breaks P1."""
     pos0 = rng(7).uniform(-1.5, 1.5, (2, 10, 2))
     tr = simulate(partial(laws.saturated_aggregation, interaction=EXP, radius=1e3, k=0.5), pos0,
                   5e-3, 2000)
@@ -146,7 +146,7 @@ def test_thm_3_2_2_radius_and_entry_time():
         assert np.all(tr.radius_max[k_bar[b]:, b] <= eps)
     entry = tr.entry_step(eps, tr.radius_max) * tr.dt
     assert np.all(entry <= tbar)
-    # spec §2 check: entry ≈ 0.10-0.13 s against a bound ≈ 1.0-1.3 s
+    # theory §3.2 check: entry ≈ 0.10-0.13 s against a bound ≈ 1.0-1.3 s
     assert np.all(entry < 0.2)
     # the sharper radius (n-1)β/(na) [L] holds at the end, with margin (got 0.67)
     assert np.all(tr.radius_max[-1] <= bounds.gazi_passino_radius(EXP.beta, EXP.a, 10))
@@ -183,7 +183,7 @@ def test_thm_4_1_1_lyapunov_non_increasing_fixed_topology(s3):
 
 
 def test_lyapunov_with_virtual_robot_smooth_cutoff_fixed_topology(s4_start):
-    """Spec §6 (4.2.1): V = Σ_E J + Σ_i U_o(d_i) is non-increasing (convex obstacle)."""
+    """Theory §4.2.1: V = Σ_E J + Σ_i U_o(d_i) is non-increasing (convex obstacle)."""
     adj0 = bounds.graph_quantities(s4_start, 1.5).adj
     tr = simulate(s4_law("smooth", adjacency=adj0), s4_start, 5e-3, 2000, interaction=EXP,
                   adjacency=adj0, obstacles=DISC, obstacle_potential=(5.0, 0.6, "smooth"))
@@ -191,7 +191,7 @@ def test_lyapunov_with_virtual_robot_smooth_cutoff_fixed_topology(s4_start):
 
 
 def test_switching_topology_lyapunov_only_jumps_at_switches(s2):
-    """Spec §10.3: with switching, V = Σ_E J jumps by ±J(r) when links change, else decreases."""
+    """Theory §10.3: with switching, V = Σ_E J jumps by ±J(r) when links change, else decreases."""
     same = np.all(s2.adjacency[1:] == s2.adjacency[:-1], axis=(-2, -1))
     dv = np.diff(s2.V, axis=0)
     assert np.all(dv[same] <= 1e-12)
@@ -215,7 +215,7 @@ def check_thm_3_3_2(tr, inter, n):
 def test_thm_3_3_2_s1(s1):
     assert s1.residual.max() < 1e-4  # converged (a slow mode remains at ~1e-5)
     e, bnd, q = check_thm_3_3_2(s1, EXP, 10)
-    np.testing.assert_allclose(bnd, 10.9176, atol=1e-4)  # complete final graph (spec: 1.80 <= 10.9)
+    np.testing.assert_allclose(bnd, 10.9176, atol=1e-4)  # complete final graph (theory §8 S1: 1.80 <= 10.9)
     np.testing.assert_allclose(e, 1.80, atol=0.02)
 
 
@@ -249,10 +249,10 @@ def test_thm_3_3_5_sparse_unbounded():
 
 
 # ---------------------------------------------------------------------------------------------
-# item 7: finite time (spec §3.2, §5.3)
+# item 7: finite time (theory §3.3.3, §4.1.3)
 # ---------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("inter, radius, half, dt, steps", [
-    (EXP, 30.0, 10.0, 1e-3, 1000),  # complete graph (spec: entry 0.03-0.05 s vs 0.10-0.15 s)
+    (EXP, 30.0, 10.0, 1e-3, 1000),  # complete graph (theory §3.3.3: entry 0.03-0.05 s vs 0.10-0.15 s)
     (SMALL_BETA, 6.0, 5.0, 2e-3, 2500),  # a local, switching graph
 ], ids=["complete", "local"])
 def test_finite_time_entry_local_law(inter, radius, half, dt, steps):
@@ -270,8 +270,8 @@ def test_finite_time_entry_local_law(inter, radius, half, dt, steps):
 
 
 def test_finite_time_entry_saturated_law():
-    """Spec §5.3: entry into (1+θ)ρ, ρ = kβΔ sqrt(n)/λ_min with λ_min = min_t μ(t) (the
-    symmetric-part surrogate of λ2(L_{h_a}), spec §10.5); s̄ bounds 1 + ||u_i||."""
+    """Theory §4.1.3: entry into (1+θ)ρ, ρ = kβΔ sqrt(n)/λ_min with λ_min = min_t μ(t) (the
+    symmetric-part surrogate of λ2(L_{h_a}), theory §10.5); s̄ bounds 1 + ||u_i||."""
     inter = Interaction("exponential", a=1.0, b=2.0, c=0.001)  # β = 0.027
     k, r = 1.0, 30.0
     pos0 = rng(12).uniform(-2.0, 2.0, (3, 10, 2))
@@ -297,11 +297,11 @@ def test_finite_time_entry_saturated_law():
 def test_saturation_never_exceeded(s3, s4_smooth):
     assert s3.speed_max.max() < 0.5
     assert s4_smooth.speed_max.max() < 0.5
-    assert s3.speed_max.max() > 0.3  # the runs did move fast (spec: max speed 0.44)
+    assert s3.speed_max.max() > 0.3  # the runs did move fast (theory §4.1.2: max speed 0.44)
 
 
 def test_thm_4_1_2_printed_and_equilibrium_bounds(s3):
-    """Asserted: ||e|| <= the §5.2 equilibrium bound (Thm 3.3.2 on the final graph), and hence
+    """Asserted: ||e|| <= the theory §4.1.2 equilibrium bound (Thm 3.3.2 on the final graph), and hence
     ||e|| <= max(printed β(n-1)/λ2(L_{h_a}), equilibrium bound); the printed value is reported."""
     assert s3.residual.max() < 1e-3
     q = final_graph(s3)
@@ -315,7 +315,7 @@ def test_thm_4_1_2_printed_and_equilibrium_bounds(s3):
     printed = bounds.saturated_printed_bound(EXP.beta, 10, mu)
     assert np.all(e <= eq_bnd)
     assert np.all(e <= np.maximum(printed, eq_bnd))
-    # the equilibria are those of the unsaturated law (spec §5.2: 1.80 <= 10.9, printed-style 3.45)
+    # the equilibria are those of the unsaturated law (theory §4.1.2: 1.80 <= 10.9, printed-style 3.45)
     style = bounds.saturated_printed_bound(EXP.beta, 10, EXP.a * q.lambda2)
     np.testing.assert_allclose(style[q.num_edges == 45], 3.452, atol=1e-3)
 
@@ -324,9 +324,9 @@ def test_thm_4_1_2_printed_and_equilibrium_bounds(s3):
 # item 10: obstacles
 # ---------------------------------------------------------------------------------------------
 def test_obstacle_clearance_positive_smooth_cutoff(s4_smooth):
-    assert s4_smooth.clearance.min() > 0  # spec: >= 0.107
+    assert s4_smooth.clearance.min() > 0  # theory §4.1.4: >= 0.107
     s4_smooth.require_connected()
-    assert s4_smooth.residual.max() < 1e-4  # converges with the smooth cut-off (spec: 7.6e-6)
+    assert s4_smooth.residual.max() < 1e-4  # converges with the smooth cut-off (theory §4.1.4: 7.6e-6)
     q = final_graph(s4_smooth)
     uo = laws.obstacle_inputs(s4_smooth.pos[-1], DISC, 0.6, 5.0, "smooth")
     beta_o = np.linalg.norm(uo, axis=-1).max(axis=-1)  # unbounded repulsion: measured β_o
@@ -342,7 +342,7 @@ def test_obstacle_clearance_positive_hard_cutoff(s4_start):
 
 
 def test_obstacle_beyond_range_has_no_effect(s4_start):
-    """Spec §9 item 10 / §10.6: a far obstacle reproduces the obstacle-free run bit for bit."""
+    """Theory §9 item 10 / §10.6: a far obstacle reproduces the obstacle-free run bit for bit."""
     far = ObstacleSet(disc_centers=[[100.0, 100.0]], disc_radii=[0.5])
     for cutoff in ("smooth", "hard"):
         free = simulate(partial(laws.virtual_robot, interaction=EXP, radius=1.5, k=0.5),
@@ -356,7 +356,7 @@ def test_obstacle_beyond_range_has_no_effect(s4_start):
 
 
 def test_bounded_gazi_obstacle_repulsion_can_fail():
-    """Spec §5.4 warning, as a contrast: a repulsion that vanishes at contact lets the swarm
+    """Theory §4.1.4 warning, as a contrast: a repulsion that vanishes at contact lets the swarm
     push a robot into the obstacle, while the smooth 1/ρ² cut-off keeps it out."""
     pos0 = np.array([[[0.9, 0.0], [1.7, 0.0], [1.7, 0.7], [1.7, -0.7], [2.4, 0.0]]])
     pos0 = pos0 - np.array([0.35, 0.0])  # robot 0 starts 0.05 from the disc, the swarm behind it
@@ -405,16 +405,16 @@ def test_path_following_errors_vanish_and_swarm_stays_cohesive(s5):
     assert np.all(np.abs(ex["y1"][-1]) < 0.05)
     assert np.all(np.abs(ex["s1"][-1]) < 0.05)
     assert np.all(np.abs(ex["psi_tilde"][-1]) < 1e-2)
-    # spec §4.2: |y1| < 0.5 m after ~83 s
+    # theory §3.4.2: |y1| < 0.5 m after ~83 s
     first = np.argmax(np.abs(ex["y1"]) < 0.5, axis=0) * tr.dt
     assert np.all(first < 150)
-    # cohesion: the §3 bound on the final graph (u_g cancels in ė_i), connected throughout
+    # cohesion: the theory §3.3 bound on the final graph (u_g cancels in ė_i), connected throughout
     check_thm_3_3_2(tr, inter, 5)
     assert tr.radius_max.max() < 20.0
 
 
 def test_path_following_barycenter_moves_exactly_with_u_g(s5):
-    """dx̄/dt = u_g for the symmetric unsaturated law (spec §4.2, §10.7)."""
+    """dx̄/dt = u_g for the symmetric unsaturated law (theory §3.4.2, §10.7)."""
     tr, _, gains = s5
     psi = tr.extras["psi_hat"][:-1]
     u_g = gains.speed * np.stack([np.cos(psi), np.sin(psi)], axis=-1)
@@ -452,7 +452,7 @@ def test_reproduce_thesis_quick(tmp_path):
 
 @pytest.mark.slow
 def test_reproduce_thesis_full(tmp_path):
-    """The full Chapter 6 reproduction (4 swarms per run, the spec's horizons)."""
+    """The full Chapter 6 reproduction (4 swarms per run, the horizons of theory §8)."""
     from train import reproduce_thesis
 
     out = tmp_path / "thesis_full"

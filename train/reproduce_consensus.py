@@ -1,11 +1,11 @@
-"""Reproduce the consensus experiments of thesis §6.7 (spec §8 row S6).
+"""Reproduce the consensus experiments of thesis §6.7 (docs/theory.md §8 row S6).
 
 Figures (PNG, written to ``--out``):
 
 * ``fig_6_18_left_eigenvector_n6.png``, ``fig_6_21_left_eigenvector_n20.png``: estimates
   ``z_ii[k]`` against the true ``gamma_i`` (dashed), and ``max_i ||z_i[k] - gamma||``.
 * ``fig_6_19_consensus_n6.png``, ``fig_6_20_consensus_n20.png``: consensus with the plain
-  Laplacian, the corrected algorithm (spec §7.5) and the balanced ("weighted") Laplacian,
+  Laplacian, the corrected algorithm (theory §5.3) and the balanced ("weighted") Laplacian,
   with the running estimate and with the exact ``gamma``; the last panel plots
   ``max_i |x_i[k] - mean(x0)|``.
 * ``fig_6_22_strong_connectivity.png``: supports ``|sigma_i[k]|`` and flags ``flag_i[k]``
@@ -46,7 +46,7 @@ class Args:
     seed: int = 0
     """Root seed; each swarm size gets its own child of ``SeedSequence(seed)``."""
     rounds: int = 2000
-    """Number of rounds K (spec §8 row S6)."""
+    """Number of rounds K (theory §8 row S6)."""
     sizes: tuple[int, ...] = (6, 20, 100)
     """Swarm sizes of the table."""
     chord_prob: float = 0.15

@@ -1,4 +1,4 @@
-"""Reproduce the swarm studies of thesis Chapter 6 with the analytic laws (spec §8 S1-S5).
+"""Reproduce the swarm studies of thesis Chapter 6 with the analytic laws (docs/theory.md §8 S1-S5).
 
 Studies (each with the theorems it exercises; figures are PNG files in ``--out``):
 
@@ -6,7 +6,7 @@ Studies (each with the theorems it exercises; figures are PNG files in ``--out``
   checks): ``fig_6_13_local_aggregation.png`` (four snapshots with the proximity links),
   ``fig_local_radius_vs_bound.png`` (``||e(t)||`` against the Thm 3.3.2 / 3.3.3 bounds on
   ``G(t)``, and ``λ_2(t)``), ``fig_local_finite_time.png`` (entry into ``(1+θ)ρ`` against
-  ``t*``, spec §3.2; Thm 3.2.2's ``t̄``).
+  ``t*``, theory §3.3.3; Thm 3.2.2's ``t̄``).
 * **6.5 USV swarm path following** (S5, without and with an obstacle; Figs 6.14-6.16):
   ``fig_6_14_usv_path_following.png`` (trajectories), ``fig_6_15_usv_speeds_errors.png``
   (speeds and ``s_1, y_1, ψ̃``), ``fig_6_16_usv_obstacle.png`` (the obstacle run and its
@@ -18,8 +18,8 @@ Studies (each with the theorems it exercises; figures are PNG files in ``--out``
 
 ``thesis_table.md`` (and ``thesis_metrics.json``) list, for each theorem, the measured value,
 the relation, the bound, the provenance tag of the bound ([T] thesis, [L] literature,
-[R] reconstruction in the spec) and whether it holds (worst case over the swarms of the run).
-The thesis' own simulation parameters are unknown [U]; the scenarios are the spec's proposals.
+[R] reconstruction, see docs/theory.md §0.1) and whether it holds (worst case over the swarms of the run).
+The thesis' own simulation parameters are unknown [U]; the scenarios are the proposals S1-S5 of theory §8.
 
 Usage::
 
@@ -186,7 +186,7 @@ def _snapshot(ax, pos, adj, title):
 # 6.4 local aggregation
 # ---------------------------------------------------------------------------------------------
 def study_local(ctx: _Ctx) -> None:
-    """S1, sparse graph, S2, Gazi-Passino (Thms 3.2.2/3.2.3), finite time (spec §3.2)."""
+    """S1, sparse graph, S2, Gazi-Passino (Thms 3.2.2/3.2.3), finite time (theory §3.3.3)."""
     plt = _plt()
     st = "6.4 local aggregation"
     rng = ctx.rng("local")
@@ -234,7 +234,7 @@ def study_local(ctx: _Ctx) -> None:
     q = _final_graph(s2)
     bnd = bounds.unbounded_local_bound(iu.b, iu.a, q.num_edges, q.lambda2)
     ctx.add(st, "Thm 3.3.5 / Eq. (3.3.35), S2", "||e(T)||", s2.e_norm[-1], "<=", bnd * (1 + 1e-3),
-            "[T]+[R]", "α=a, β=b restored (spec §10.1)")
+            "[T]+[R]", "α=a, β=b restored (theory §10.1)")
     if np.all(q.num_edges == 45):
         ctx.add(st, "Remark 3.3.2 corrected, S2", "||e(T)|| (complete G: tight)", s2.e_norm[-1],
                 "≈1e-3", bounds.complete_graph_unbounded_bound(iu.b, iu.a, 10), "[R]",
@@ -255,7 +255,7 @@ def study_local(ctx: _Ctx) -> None:
             "[T]")
     ctx.add(st, "Thm 3.2.3 sharper (equality)", "e_rms(T)", gu.e_rms[-1], "≈1e-3",
             bounds.unbounded_rms_bound(1.0, 0.5, 10), "[R]")
-    # -- finite time (spec §3.2), θ = 0.5 ----------------------------------------------------
+    # -- finite time (theory §3.3.3), θ = 0.5 ----------------------------------------------------
     theta = 0.5
     ft = {}
     for label, inter, r, half, dt, steps in [
@@ -353,7 +353,7 @@ def study_usv(ctx: _Ctx) -> None:
     ctx.add(st, "Thm 3.3.4 (cohesion, u_g cancels)", "||e(T)||", pf.e_norm[-1], "<=",
             bounds.local_bound_linear(iu.beta, iu.a, q.delta_max, 5, q.lambda2), "[T]")
     # with an obstacle on a straight path
-    # 2 m off the path: a disc centred on it can trap a robot in a local minimum (spec §10.6;
+    # 2 m off the path: a disc centred on it can trap a robot in a local minimum (theory §10.6;
     # seen with 1 of 4 swarms), which this run would then report as a lost connectivity
     obst = ObstacleSet(disc_centers=[[150.0, 2.0]], disc_radii=[5.0])
     pos0 = connected_start(rng, b, 5, 10.0, r, center=np.array([0.0, -40.0]))
@@ -419,7 +419,7 @@ def study_usv(ctx: _Ctx) -> None:
 # 6.6 saturated aggregation with obstacles
 # ---------------------------------------------------------------------------------------------
 def study_saturated(ctx: _Ctx) -> None:
-    """S3 (Thms 4.1.1/4.1.2, §5.3) and S4 (disc obstacle, smooth and hard cut-off; Fig. 6.17)."""
+    """S3 (Thms 4.1.1/4.1.2, theory §4.1.3) and S4 (disc obstacle, smooth and hard cut-off; Fig. 6.17)."""
     plt = _plt()
     st = "6.6 saturated + obstacles"
     rng = ctx.rng("saturated")
@@ -450,7 +450,7 @@ def study_saturated(ctx: _Ctx) -> None:
                   interaction=ie, adjacency=adj0)
     ctx.add(st, "Thm 4.1.1 (fixed topology)", "max_k V[k+1]-V[k]", np.diff(fx.V, axis=0).max(0),
             "<=", 1e-12, "[T]")
-    # §5.3 finite time with a small β (complete graph) so the bound is not vacuous
+    # theory §4.1.3 finite time with a small β (complete graph) so the bound is not vacuous
     ism = Interaction("exponential", a=1.0, b=2.0, c=0.001)
     pos0 = rng.uniform(-2.0, 2.0, (b, 10, 2))
     ftr = simulate(partial(laws.saturated_aggregation, interaction=ism, radius=30.0, k=1.0), pos0,
@@ -489,7 +489,7 @@ def study_saturated(ctx: _Ctx) -> None:
                                                    q.lambda2), "[R]",
             f"residual {sm.residual.max():.1e}; hard cut-off residual "
             f"{runs['hard'].residual.max():.2g}"
-            + (" (chatters on r_o, spec §5.4)" if runs["hard"].residual.max() > 1e-3 else ""))
+            + (" (chatters on r_o, theory §4.1.4)" if runs["hard"].residual.max() > 1e-3 else ""))
     far = ObstacleSet(disc_centers=[[100.0, 100.0]], disc_radii=[0.5])
     base = simulate(partial(laws.virtual_robot, interaction=ie, radius=r, k=k), pos0, dt, 400)
     far_tr = simulate(partial(laws.virtual_robot, interaction=ie, radius=r, k=k, obstacles=far,

@@ -1,4 +1,4 @@
-"""Virtual-target path-following guidance, single vehicle and swarm (thesis Sec. 3.4; spec §4).
+"""Virtual-target path-following guidance, single vehicle and swarm (thesis Sec. 3.4; docs/theory.md §3.4).
 
 A virtual target moves along a :class:`~swarm_marl.core.paths.Path` with abscissa s. The
 guided point (a vehicle, or the swarm barycenter x̄ in the swarm version) has the
@@ -15,9 +15,9 @@ with φ̇ = −ψ_a k_φ (1 − tanh²(k_φ y_1)) ẏ_1 evaluated with the model
 (Eqs. 3.4.5–3.4.6) the heading ψ̂ is not measured but integrated from the commanded yaw
 rate, ψ̂ = ∫ r dt, and every robot receives the guidance velocity
 u_g = U [cos ψ̂, sin ψ̂]: ẋ_i = Σ_{j∈N_i} g(x_i − x_j) + u_g. With the symmetric unsaturated
-law dx̄/dt = u_g exactly, so x̄ is a unicycle of speed U and heading ψ̂ (spec §4.2, §10.7).
+law dx̄/dt = u_g exactly, so x̄ is a unicycle of speed U and heading ψ̂ (theory §3.4.2, §10.7).
 
-:func:`guidance_step` is one step of the "Discrete form" of spec §4.2, batched over any
+:func:`guidance_step` is one step of the "Discrete form" of theory §3.4.2, batched over any
 leading shape (usually ``(B,)``, one virtual target per swarm).
 """
 
@@ -38,7 +38,7 @@ __all__ = ["GuidanceGains", "frenet_errors", "guidance_step", "wrap_angle"]
 class GuidanceGains:
     """Gains of the virtual-target guidance law (Eqs. 3.4.2–3.4.4, 3.4.6).
 
-    The thesis' values are unknown [U] (spec §4.2); the defaults are the scaled-down set of
+    The thesis' values are unknown [U] (theory §3.4.2); the defaults are the scaled-down set of
     the ``path_following`` scenario.
 
     Args:
@@ -105,7 +105,7 @@ def frenet_errors(path: Path, s: np.ndarray, xb: np.ndarray, psi_hat: np.ndarray
 
 def guidance_step(path: Path, gains: GuidanceGains, s: np.ndarray, psi_hat: np.ndarray,
                   xb: np.ndarray, dt: float):
-    """One discrete step of the swarm guidance law (spec §4.2 "Discrete form").
+    """One discrete step of the swarm guidance law (theory §3.4.2 "Discrete form").
 
     Args:
         path: the path to follow.

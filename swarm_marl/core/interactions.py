@@ -1,4 +1,4 @@
-"""Interaction functions of the aggregation laws (thesis Sec. 3.1, spec §1.1, §11.1-§11.2).
+"""Interaction functions of the aggregation laws (thesis Sec. 3.1, docs/theory.md §3.1, §11.1-§11.2).
 
 With ``y = x_i - x_j`` and ``ρ = ||y||`` the interaction function is (Eq. 3.1.5)
 

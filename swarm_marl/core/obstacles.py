@@ -9,7 +9,7 @@ so every query broadcasts over ``(B, N, d)`` robot positions:
   ``half_widths (M,)``.
 
 Signed distance is positive outside, zero on the boundary, negative inside. The closest
-boundary point is the "virtual robot" of spec §6 / §11.4. Degenerate queries (a robot exactly
+boundary point is the "virtual robot" of docs/theory.md §4.2 / §11.4. Degenerate queries (a robot exactly
 at a disc's centre) pick the ``+x`` direction instead of producing NaN.
 """
 

@@ -1,6 +1,6 @@
-"""Planar paths parametrised by the curvilinear abscissa s (thesis Sec. 3.4; spec §4.1).
+"""Planar paths parametrised by the curvilinear abscissa s (thesis Sec. 3.4; docs/theory.md §3.4.1).
 
-The virtual-target guidance law of spec §4.1 needs, at the abscissa s of the virtual target,
+The virtual-target guidance law of theory §3.4.1 needs, at the abscissa s of the virtual target,
 the path point P(s), the tangent angle ψ_p(s) of the Serret–Frenet frame and the signed
 curvature c_c(s) (positive for left turns). Every path here is parametrised by arc length
 (unit speed: ||dP/ds|| = 1), so that

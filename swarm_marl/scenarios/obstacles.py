@@ -1,6 +1,6 @@
 """Aggregation and migration to a goal through an obstacle field (thesis Secs. 4.1.4, 4.2).
 
-Spec sections: §5.4, §6, §8 (S4), §10.6, §11.4.
+Theory (docs/theory.md): §4.1.4, §4.2, §8 (S4), §10.6, §11.4.
 
 Description
 -----------
@@ -8,9 +8,9 @@ Description
 migrate as a cohesive swarm to a goal region (a ball of radius ``goal_radius`` around
 ``goal``) through a field of static disc and wall obstacles. Each robot senses the obstacle
 boundary only within its obstacle-sensing range r_o = ``obstacle_range`` (<= r): it observes
-the closest sensed boundary point v_i, the "virtual robot" of thesis Sec. 4.2 (spec §6,
-§11.4). Obstacles farther than r_o from a robot are invisible to it (spec §10.6). The analytic
-baselines use the saturated law with one repulsive virtual robot per robot (spec §6) plus a
+the closest sensed boundary point v_i, the "virtual robot" of thesis Sec. 4.2 (docs/theory.md §4.2,
+§11.4). Obstacles farther than r_o from a robot are invisible to it (theory §10.6). The analytic
+baselines use the saturated law with one repulsive virtual robot per robot (theory §4.2) plus a
 goal attraction; learners get the same observations.
 
 By default every swarm gets its own seeded random layout of ``n_discs`` discs and

@@ -1,6 +1,6 @@
 """Swarm path following with a virtual-target guidance velocity (thesis Secs. 3.4, 6.5).
 
-Spec sections: §4, §8 (S5), §10.7, §11.7.
+Theory (docs/theory.md): §3.4, §8 (S5), §10.7, §11.7.
 
 Description
 -----------
@@ -9,15 +9,15 @@ circle, a lemniscate or user waypoints) as one cohesive swarm. A virtual target 
 abscissa s moves along the path, and the guidance law of Lapierre/Bibuli (Eqs. 3.4.1–3.4.4)
 computed from the swarm barycenter x̄ and the integrated heading ψ̂ = ∫ r dt produces one
 common guidance velocity u_g = U [cos ψ̂, sin ψ̂] (Eq. 3.4.6). Every robot observes u_g and the
-barycenter's path error (spec §11.7: x̄ is computed centrally and broadcast; the thesis does
+barycenter's path error (docs/theory.md §11.7: x̄ is computed centrally and broadcast; the thesis does
 not say how robots learn it). The thesis' swarm law ẋ_i = Σ_{j∈N_i} g(x_i − x_j) + u_g
 (Eq. 3.4.5) is the ``path_following`` baseline: with the symmetric unsaturated law
-dx̄/dt = u_g exactly, so x̄ behaves as a unicycle and (s_1, y_1, ψ̃) → 0 (spec §4.2); under the
-env's saturation that identity only holds while no robot saturates (spec §10.7).
+dx̄/dt = u_g exactly, so x̄ behaves as a unicycle and (s_1, y_1, ψ̃) → 0 (theory §3.4.2); under the
+env's saturation that identity only holds while no robot saturates (theory §10.7).
 
 The virtual-target state (s, ψ̂) lives in ``state.extras`` (``path_s``, ``path_psi_hat``) and
 is advanced once per step by :func:`~swarm_marl.core.guidance.guidance_step` with the
-barycenter of the positions *before* the step, exactly as the "Discrete form" of spec §4.2.
+barycenter of the positions *before* the step, exactly as the "Discrete form" of theory §3.4.2.
 The observed u_g is therefore the one the thesis law applies during the next step.
 
 Optionally a disc obstacle sits on the path (``path_obstacle``; thesis Fig. 6.16, whose
@@ -102,7 +102,7 @@ A ``None`` default is derived from the parameters it depends on, so it fits what
 set; only a value given explicitly can be refused (with a message naming it).
 
 The thesis' values of U, k_1, k_2, k_φ, ψ_a, a, b, c and r for the USV runs are unknown [U]
-(spec §4.2). The defaults scale the spec's verified test (R = 60 m, k_φ = 0.1 /m, U = 1 m/s,
+(theory §3.4.2). The defaults scale the verified test S5 of theory §8 (R = 60 m, k_φ = 0.1 /m, U = 1 m/s,
 a = 0.01, b = 0.2, c = 25) down to the env's interaction (a = 0.5, b = 2, c = 1, δ ≈ 1.18,
 r = 3) and max speed k = 1: lengths by 1/4 (R = 15, k_φ = 0.4), U = 0.4·k so the swarm law
 Σ g + u_g stays below k near equilibrium (|Σ g| <= 0.6·k leaves room for cohesion).
@@ -379,7 +379,7 @@ class PathFollowing(Scenario):
 
     def advance(self, state: SwarmState, vel: np.ndarray) -> SwarmState:
         """x' = u (base integration); the virtual target advances by one guidance step
-        computed from the barycenter before the step (spec §4.2, Discrete form)."""
+        computed from the barycenter before the step (theory §3.4.2, Discrete form)."""
         xb = barycenter(state.pos, state.alive)
         _, s_next, psi_next, _ = guidance_step(self.path, self.gains, state.extras["path_s"],
                                                state.extras["path_psi_hat"], xb, self.params.dt)
