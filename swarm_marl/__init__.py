@@ -16,5 +16,17 @@ __version__ = "0.1.0"
 
 _register_all()
 
+
+def torchrl_env(scenario="aggregation", num_swarms: int = 1, device="cpu", seed=None, **config):
+    """The scenario as a batched TorchRL ``EnvBase`` (``batch_size=[num_swarms]``), laid out
+    like TorchRL's ``VmasEnv``; see :mod:`swarm_marl.envs.torchrl_env` (imports torch on first
+    call: ``pip install 'swarm-marl[torchrl]'``)."""
+    try:
+        from swarm_marl.envs.torchrl_env import torchrl_env as _make
+    except ImportError as exc:  # pragma: no cover - exercised only without the extra
+        raise ImportError("torchrl_env needs torchrl: pip install 'swarm-marl[torchrl]'") from exc
+    return _make(scenario, num_swarms=num_swarms, device=device, seed=seed, **config)
+
+
 __all__ = ["__version__", "env", "get_scenario", "make_scenario", "parallel_env", "raw_env",
-           "sb3_vec_env", "scenario_names"]
+           "sb3_vec_env", "scenario_names", "torchrl_env"]

@@ -68,10 +68,36 @@ def test_reset_and_step_shapes_dtypes_and_spaces(rng):
         assert isinstance(infos, list) and len(infos) == B * N
         assert all(venv.observation_space.contains(o) for o in obs)
         assert np.isfinite(rew).all()
-        for info in infos:
-            assert set(info["metrics"]) >= {"radius_max", "components", "saturation_fraction"}
-            assert set(info["reward_terms"]) == {"cohesion", "collision", "connectivity", "effort"}
-            assert isinstance(info["TimeLimit.truncated"], bool)
+        for k, info in enumerate(infos):
+            # lean infos: only what SB3 reads, and only on the steps a slot is done
+            assert set(info) <= {"terminal_observation", "TimeLimit.truncated", "episode"}
+            assert bool(info) == bool(dones[k])
+            if dones[k]:
+                assert isinstance(info["TimeLimit.truncated"], bool)
+        # the terms and metrics as arrays on the VecEnv
+        assert set(venv.reward_terms) == {"cohesion", "collision", "connectivity", "effort"}
+        assert all(v.shape == (B, N) for v in venv.reward_terms.values())
+        assert set(venv.metrics) >= {"radius_max", "components", "saturation_fraction"}
+        assert all(np.shape(v) == (B,) for v in venv.metrics.values())
+        assert "lambda2" not in venv.metrics  # λ2 only on request
+        assert venv.lambda2().shape == (B,)
+
+
+def test_agent_infos_opt_in_gives_per_slot_copies_of_the_arrays(rng):
+    venv = make(num_swarms=3, n_agents=N, max_cycles=7, seed=1, agent_infos=True)
+    venv.reset()
+    for _ in range(9):
+        _, rew, dones, infos = venv.step(actions_for(venv, rng))
+        for k, info in enumerate(infos):
+            b, i = divmod(k, N)
+            assert set(info) >= {"metrics", "reward_terms", "saturated", "TimeLimit.truncated"}
+            assert info["reward_terms"] == {t: v[b, i] for t, v in venv.reward_terms.items()}
+            assert info["metrics"] == {m: v[b] for m, v in venv.metrics.items()}
+            assert info["saturated"] == bool(venv.last_step.saturated[b, i])
+        w = venv.params.reward_weights
+        want = sum(w[t] * v for t, v in venv.reward_terms.items()).reshape(-1)
+        np.testing.assert_allclose(rew, want * venv.last_step.active.reshape(-1), rtol=1e-6,
+                                   atol=1e-6)
 
 
 def test_importing_swarm_marl_imports_neither_torch_nor_sb3():
@@ -136,7 +162,7 @@ def test_time_limit_terminal_observation_and_autoreset(rng):
             returns += rew
             if t < T:
                 assert not dones.any()
-                assert not any(i["TimeLimit.truncated"] for i in infos)
+                assert not any(i.get("TimeLimit.truncated", False) for i in infos)
                 assert not any("terminal_observation" in i or "episode" in i for i in infos)
                 continue
             # exactly at max_cycles: every slot done, truncated (not terminated)
@@ -325,8 +351,10 @@ def test_vec_env_slots_match_the_pettingzoo_env_agent_by_agent(rng):
                 k = b * N + i
                 np.testing.assert_allclose(obs[k], o[f"agent_{i}"], atol=1e-6)
                 assert rew[k] == pytest.approx(r[f"agent_{i}"], rel=1e-6, abs=1e-6)
-                assert infos[k]["reward_terms"] == pytest.approx(inf[f"agent_{i}"]["reward_terms"])
-                assert infos[k]["metrics"] == pytest.approx(inf[f"agent_{i}"]["metrics"])
+                terms = {t: v[b, i] for t, v in venv.reward_terms.items()}
+                assert terms == pytest.approx(inf[f"agent_{i}"]["reward_terms"])
+                metrics = {m: v[b] for m, v in venv.metrics.items()}
+                assert metrics == pytest.approx(inf[f"agent_{i}"]["metrics"])
 
 
 @pytest.mark.parametrize("name", swarm_marl.scenario_names())

@@ -111,7 +111,8 @@ def _model_policy(spec: str, env) -> Callable[[dict], dict]:
 
 def run_episode(scenario: str, policy: PolicySpec, seed: int, env_kwargs: dict) -> dict[str, float]:
     """One seeded episode; returns its metrics (see the module docstring)."""
-    env = swarm_marl.parallel_env(scenario, **env_kwargs)
+    # evaluation asks for λ2 every step (training routes never pay for it)
+    env = swarm_marl.parallel_env(scenario, **{"compute_lambda2": True, **env_kwargs})
     obs, _ = env.reset(seed=seed)
     act = policy.build(env, seed)
     n = env.params.n_agents

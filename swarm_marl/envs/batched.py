@@ -1,10 +1,27 @@
-"""B independent swarms of one scenario stepped together: the batched core of the SB3 adapter.
+"""The batched engine: B independent swarms of one scenario, under every adapter.
 
-:class:`BatchedSwarmEnv` owns a :class:`~swarm_marl.scenarios.SwarmState` of shape
-``(B, N, d)`` and advances all swarms with **one** call of the scenario's pure
-:meth:`~swarm_marl.scenarios.Scenario.step` (no Python loop over swarms or agents in a step).
-It adds what belongs to an adapter and not to a scenario (STYLE.md practice 7): a time limit
-(``max_cycles``) per swarm, per-swarm auto-reset, episode returns and lengths, action checks.
+:class:`BatchedSwarmEnv` (also exported as :data:`SwarmEngine`) owns a
+:class:`~swarm_marl.scenarios.SwarmState` of shape ``(B, N, d)`` and advances all swarms with
+**one** call of the scenario's pure :meth:`~swarm_marl.scenarios.Scenario.step` (no Python loop
+over swarms or agents in a step). It holds everything that belongs to an adapter and not to a
+scenario, once, so that the adapters agree by construction:
+
+* scenario construction from a name or an instance plus parameters (:func:`build_scenario`);
+* action checking: shape, NaN/inf (always an error), out-of-range (``out_of_bounds="clip"``
+  clips and warns once per engine, ``"error"`` raises) — :meth:`BatchedSwarmEnv.check_actions`;
+* the active/termination/truncation masks: a robot whose episode ended (it terminated, or
+  failed: ``alive`` became false) stays in its slot, *inactive* until its swarm resets; its
+  actions are ignored (zero velocity) and its rewards are 0; a swarm's episode ends when every
+  robot has finished or at ``max_cycles`` steps;
+* auto-reset per swarm (``autoreset=True``; the PettingZoo, Gymnasium and TorchRL views reset
+  themselves instead), seeding, episode returns and lengths, the saturation counts;
+* the last step's reward terms ``(B, N)`` and metrics ``(B,)`` as arrays
+  (:attr:`BatchedSwarmEnv.last`), and λ2 on demand (:meth:`BatchedSwarmEnv.lambda2`);
+* rendering of one swarm (:meth:`BatchedSwarmEnv.render_swarm`).
+
+The PettingZoo parallel/AEC env (B = 1), the Gymnasium centralized view, the SB3 ``VecEnv``
+and the TorchRL ``EnvBase`` are thin views over it: the same seed and actions give the same
+trajectory through every route (tested).
 
 Randomness: swarm ``b`` draws its starts from its own generator
 ``np.random.default_rng(np.random.SeedSequence(seed).spawn(B)[b])``. A spawned child's stream
@@ -15,17 +32,11 @@ whole batch from one more generator, ``SeedSequence(seed, spawn_key=(NOISE_KEY,)
 draw per step), so with those options a swarm's trajectory depends on B too (its starts
 still do not). ``seed=None`` draws fresh OS entropy (never a fixed seed);
 :attr:`BatchedSwarmEnv.seed_entropy` records it so such a run can be replayed.
-
-Agent slots are fixed: agent ``i`` of swarm ``b`` is always ``[b, i]``. An agent whose episode
-ends before its swarm's (it terminated, or died: ``alive`` became false) stays in its slot and
-is *inactive* until the swarm resets: its actions are ignored (zero velocity, as the PettingZoo
-adapter does for agents no longer in ``env.agents``) and its rewards are 0. A swarm's episode
-ends when every agent has finished or at ``max_cycles`` steps; the swarm is then reset at once,
-and :attr:`BatchedStep.final_obs` keeps the true last observation.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
@@ -33,17 +44,41 @@ import numpy as np
 from gymnasium import spaces
 
 from swarm_marl.core._validate import check_choice, check_int
+from swarm_marl.core.context import LocalGraph
 from swarm_marl.scenarios import Scenario, SwarmState, get_scenario
 
-__all__ = ["BatchedStep", "BatchedSwarmEnv", "NOISE_KEY", "concat_states"]
+__all__ = ["BatchedStep", "BatchedSwarmEnv", "NOISE_KEY", "OUT_OF_BOUNDS", "RENDER_MODES",
+           "SwarmEngine", "build_scenario", "check_render_mode", "concat_states"]
 
 OUT_OF_BOUNDS = ("clip", "error")
+RENDER_MODES = ("human", "rgb_array")
 #: spawn key of the generator of the per-step noise (far above any swarm index)
 NOISE_KEY = 2**32 - 1
+#: reset options every scenario understands (scenarios add theirs in ``Scenario.reset_options``)
+BASE_RESET_OPTIONS = ("initial_positions",)
+
+
+def build_scenario(scenario: str | Scenario, params: Mapping[str, Any]) -> Scenario:
+    """A scenario from a registered name or an instance, with ``params`` applied (validated)."""
+    if isinstance(scenario, Scenario):
+        return type(scenario)(scenario.params, **params) if params else scenario
+    if isinstance(scenario, str):
+        return get_scenario(scenario)(**params)
+    raise ValueError(f"scenario must be a registered name or a Scenario, got "
+                     f"{type(scenario).__name__}")
+
+
+def check_render_mode(render_mode: str | None) -> str | None:
+    """``None`` or one of :data:`RENDER_MODES` (else a ``ValueError`` naming them)."""
+    if render_mode is not None:
+        check_choice("render_mode", render_mode, RENDER_MODES)
+    return render_mode
 
 
 def concat_states(states: Sequence[SwarmState]) -> SwarmState:
     """Stack swarm states along the batch axis (``extras`` must have the same keys)."""
+    if len(states) == 1:
+        return states[0]
     first = states[0]
     extras = {k: np.concatenate([s.extras[k] for s in states]) for k in first.extras}
     return SwarmState(np.concatenate([s.pos for s in states]),
@@ -57,12 +92,12 @@ class BatchedStep:
     """What one :meth:`BatchedSwarmEnv.step` returns (B swarms, N agent slots, D = obs size).
 
     Attributes:
-        obs: ``(B, N, D)`` float32 observations to act on next; for the swarms in ``done`` these
-            are the first observations of their new episode (auto-reset).
+        obs: ``(B, N, D)`` float32 observations to act on next; with auto-reset, for the swarms
+            in ``done`` these are the first observations of their new episode.
         reward: ``(B, N)`` float64 weighted rewards; 0 for slots inactive in this step.
-        terminated: ``(B, N)`` agents whose episode ended by termination (or death) now.
+        terminated: ``(B, N)`` agents whose episode ended by termination (or failure) now.
         truncated: ``(B, N)`` agents whose episode was cut at ``max_cycles`` now.
-        done: ``(B,)`` swarms whose episode ended now (they have been reset).
+        done: ``(B,)`` swarms whose episode ended now (reset already if auto-reset is on).
         final_obs: ``(B, N, D)`` float32 observations right after the step, before any reset:
             the terminal observations of the swarms in ``done``.
         active: ``(B, N)`` slots that acted in this step (not finished before it).
@@ -73,6 +108,8 @@ class BatchedStep:
         terms: reward terms ``{term: (B, N)}`` (unweighted, as the scenario computed them).
         metrics: swarm metrics ``{name: (B,)}`` of the post-step state.
         saturated: ``(B, N)`` agents whose command hit the actuator limit.
+        graph: the post-step :class:`~swarm_marl.core.LocalGraph` (λ2 and the dense matrices
+            are computed from it only when read).
     """
 
     obs: np.ndarray
@@ -89,6 +126,7 @@ class BatchedStep:
     terms: dict[str, np.ndarray]
     metrics: dict[str, np.ndarray]
     saturated: np.ndarray
+    graph: LocalGraph | None = None
 
     def swarm_metrics(self) -> list[dict[str, float]]:
         """The metrics as one dict of Python scalars per swarm (length B)."""
@@ -98,9 +136,17 @@ class BatchedStep:
         cols = [np.asarray(self.metrics[k]).tolist() for k in names]
         return [dict(zip(names, row, strict=True)) for row in zip(*cols, strict=True)]
 
+    def agent_terms(self) -> list[list[dict[str, float]]]:
+        """The reward terms as one dict of Python floats per agent, ``[b][i]``."""
+        names = list(self.terms)
+        if not names:
+            return [[{} for _ in row] for row in self.reward]
+        vals = np.stack([self.terms[k] for k in names], axis=-1).tolist()
+        return [[dict(zip(names, v, strict=True)) for v in row] for row in vals]
+
 
 class BatchedSwarmEnv:
-    """``num_swarms`` independent swarms of one scenario, stepped as one batch.
+    """``num_swarms`` independent swarms of one scenario, stepped as one batch (the engine).
 
     Args:
         scenario: a registered scenario name or a :class:`~swarm_marl.scenarios.Scenario`.
@@ -108,29 +154,32 @@ class BatchedSwarmEnv:
         seed: root seed of the per-swarm generators (``None``: fresh entropy); see the module
             docstring for how swarms are seeded.
         out_of_bounds: finite actions outside the action space (``[-1, 1]`` for the motion
-            part) are ``"clip"``-ped silently (the Gaussian policies of SB3 sample outside the
-            box all the time) or raise (``"error"``). NaN/inf actions always raise.
+            part) are ``"clip"``-ped (with one warning per engine: the Gaussian policies of RL
+            libraries sample outside the box all the time) or raise (``"error"``). NaN/inf
+            actions always raise.
+        autoreset: reset a swarm inside :meth:`step` as soon as its episode ends (the SB3
+            route); ``False`` leaves it ended until :meth:`reset_swarms` (PettingZoo, TorchRL).
         **params: scenario parameters (validated by the scenario's params dataclass), e.g.
             ``n_agents``, ``max_cycles``.
 
     Attributes:
         scenario: the scenario instance (shared by all swarms).
         observation_space, action_space: the single-agent spaces (flat float32 ``Box``).
+        last: the last :class:`BatchedStep` (``None`` before the first step and after a full
+            reset): its ``terms`` ``(B, N)`` and ``metrics`` ``(B,)`` are the arrays that the
+            adapters' infos are cut from.
     """
 
     def __init__(self, scenario: str | Scenario = "aggregation", num_swarms: int = 1,
-                 seed: int | None = None, out_of_bounds: str = "clip", **params: Any) -> None:
-        if isinstance(scenario, Scenario):
-            if params:
-                scenario = type(scenario)(scenario.params, **params)
-        elif isinstance(scenario, str):
-            scenario = get_scenario(scenario)(**params)
-        else:
-            raise ValueError(f"scenario must be a registered name or a Scenario, got "
-                             f"{type(scenario).__name__}")
+                 seed: int | None = None, out_of_bounds: str = "clip", autoreset: bool = True,
+                 **params: Any) -> None:
+        scenario = build_scenario(scenario, params)
         self.scenario = scenario
         self.num_swarms = check_int("num_swarms", num_swarms, low=1)
         self.out_of_bounds = check_choice("out_of_bounds", out_of_bounds, OUT_OF_BOUNDS)
+        if not isinstance(autoreset, (bool, np.bool_)):
+            raise ValueError(f"autoreset must be a bool, got {autoreset!r}")
+        self.autoreset = bool(autoreset)
         p = scenario.params
         self.n_agents, self.dim = p.n_agents, p.dim
         self.action_size = int(scenario.action_size)
@@ -141,11 +190,20 @@ class BatchedSwarmEnv:
         self.action_space = spaces.Box(lo, hi, (self.action_size,), np.float32)
         self._act_low = np.asarray(lo, np.float64)
         self._act_high = np.asarray(hi, np.float64)
+        self.reset_options = BASE_RESET_OPTIONS + tuple(getattr(scenario, "reset_options", ()))
         self._max_cycles = p.max_cycles
         self._state: SwarmState | None = None
-        self._finished = np.zeros((self.num_swarms, self.n_agents), bool)
-        self._return = np.zeros((self.num_swarms, self.n_agents))
-        self._length = np.zeros((self.num_swarms, self.n_agents), np.int64)
+        self._graph: LocalGraph | None = None
+        self._obs: np.ndarray | None = None
+        self.last: BatchedStep | None = None
+        shape = (self.num_swarms, self.n_agents)
+        self._finished = np.zeros(shape, bool)
+        self._terminated = np.zeros(shape, bool)
+        self._return = np.zeros(shape)
+        self._length = np.zeros(shape, np.int64)
+        self._sat_count = np.zeros(shape)
+        self._warned_clip = False
+        self._renderer = None
         self.seed(seed)
 
     # -- properties ---------------------------------------------------------------------
@@ -176,9 +234,38 @@ class BatchedSwarmEnv:
         return self._state
 
     @property
+    def graph(self) -> LocalGraph:
+        """The :class:`~swarm_marl.core.LocalGraph` of the current state."""
+        self.state  # noqa: B018  (raises before the first reset)
+        if self._graph is None:
+            self._graph = self.scenario.perceive(self._state)
+        return self._graph
+
+    @property
+    def obs(self) -> np.ndarray:
+        """``(B, N, D)`` float32 observations of the current state (the live array)."""
+        self.state  # noqa: B018
+        return self._obs
+
+    @property
     def active(self) -> np.ndarray:
         """``(B, N)`` slots still in their episode (copy)."""
         return ~self._finished
+
+    @property
+    def finished(self) -> np.ndarray:
+        """``(B, N)`` slots whose episode has ended (terminated, failed or truncated; live)."""
+        return self._finished
+
+    @property
+    def terminated_mask(self) -> np.ndarray:
+        """``(B, N)`` slots whose episode ended by termination or failure (live array)."""
+        return self._terminated
+
+    @property
+    def saturation_rate(self) -> np.ndarray:
+        """``(B, N)`` share of this episode's steps in which each agent's command saturated."""
+        return self._sat_count / np.maximum(self.state.t, 1)[:, None]
 
     @property
     def rngs(self) -> list[np.random.Generator]:
@@ -211,10 +298,12 @@ class BatchedSwarmEnv:
             options: passed to the scenario's ``initial_state``: one dict for all swarms, in
                 which ``"initial_positions"`` may be ``(N, d)`` (the same start for every
                 swarm) or ``(B, N, d)`` (one per swarm), or a list of B dicts (one per swarm).
+                Unknown keys are ignored with a warning naming the known ones.
         """
         if seed is not None:
             self.seed(seed)
         self._state = None
+        self.last = None
         obs = self._reset_swarms(np.arange(self.num_swarms), options)
         return obs, {}
 
@@ -228,98 +317,191 @@ class BatchedSwarmEnv:
                              f"{idx.tolist()}")
         return self._reset_swarms(idx, options)
 
-    def _reset_swarms(self, idx: np.ndarray, options: Mapping[str, Any] | None) -> np.ndarray:
-        per_swarm = _split_options(options, self.num_swarms, self.n_agents, self.dim)
+    def _reset_swarms(self, idx: np.ndarray, options) -> np.ndarray:
+        per_swarm = self._split_options(options)
         # one generator per swarm: a loop over the swarms being reset (at reset time only)
         parts = [self.scenario.reset(self._rngs[b], 1, per_swarm(b)) for b in idx]
         sub = concat_states([st for st, _, _ in parts])
         lay = self.scenario.layout
         obs = np.concatenate([lay.flatten(fields) for _, _, fields in parts])
         if self._state is None:
-            self._state = sub
+            self._state, self._obs = sub, obs
+            self._graph = parts[0][1] if len(parts) == 1 else None
         else:
+            if not self._state.pos.flags.writeable:
+                self._state = self._state.copy()
             self._state.assign(idx, sub)
+            self._obs = self._obs.copy()
+            self._obs[idx] = obs
+            self._graph = None
+        # fresh arrays, never in-place writes: views handed out earlier (e.g. TorchRL tensors
+        # sharing memory with these masks) keep the values of their step
+        self._finished = self._finished.copy()
         self._finished[idx] = ~sub.alive
+        self._terminated = self._terminated.copy()
+        self._terminated[idx] = ~sub.alive
         self._return[idx] = 0.0
         self._length[idx] = 0
+        self._sat_count[idx] = 0.0
         return obs
+
+    def _split_options(self, options):
+        """A function ``b -> options`` for swarm ``b`` (slices per-swarm start arrays)."""
+        batch = self.num_swarms
+        if isinstance(options, (list, tuple)):
+            if len(options) != batch:
+                raise ValueError(f"options given as a list must have one dict per swarm "
+                                 f"({batch}), got {len(options)}")
+            opts = [self._known_options(o) for o in options]
+            return lambda b: opts[b]
+        options = self._known_options(options)
+        per_swarm = {}
+        for key, value in options.items():
+            single = self._option_shapes.get(key)
+            if single is None or value is None:
+                continue
+            arr = np.asarray(value, dtype=float)
+            if arr.shape == (batch,) + single and batch > 1:
+                per_swarm[key] = arr
+            elif arr.shape != single:
+                allowed = f"{single}" if batch == 1 else f"{single} or {(batch,) + single}"
+                raise ValueError(f"options[{key!r}] must have shape {allowed}, got {arr.shape}")
+        if not per_swarm:
+            return lambda b: options
+        return lambda b: {**options, **{k: v[b] for k, v in per_swarm.items()}}
+
+    @property
+    def _option_shapes(self) -> dict[str, tuple[int, ...]]:
+        """Per-swarm shape of each array-valued reset option."""
+        n, d = self.n_agents, self.dim
+        return {"initial_positions": (n, d), "initial_headings": (n,)}
+
+    def _known_options(self, options) -> dict:
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(self.reset_options))
+        if unknown:
+            warnings.warn(f"reset() ignores unknown options {unknown}; known: "
+                          f"{sorted(self.reset_options)}", stacklevel=4)
+            options = {k: v for k, v in options.items() if k in self.reset_options}
+        return options
 
     # -- step -----------------------------------------------------------------------------
     def check_actions(self, actions: Any) -> np.ndarray:
-        """Validate actions ``(B, N, action_size)``: finite, inside the action space."""
+        """Validate actions ``(B, N, action_size)``: finite, inside the action space.
+
+        Returns them as float64 (clipped into the action space with ``out_of_bounds="clip"``).
+        """
         shape = (self.num_swarms, self.n_agents, self.action_size)
         act = np.asarray(actions, dtype=np.float64)
         if act.shape != shape:
             raise ValueError(f"actions must have shape {shape} (num_swarms, n_agents, "
                              f"action_size), got {act.shape}")
-        if not np.isfinite(act).all():
+        lo, hi = act.min(), act.max()
+        if not (np.isfinite(lo) and np.isfinite(hi)):
             bad = np.argwhere(~np.isfinite(act).all(axis=-1))[:5].tolist()
-            raise ValueError(f"actions must be finite; got NaN/inf at [swarm, agent] {bad}")
+            names = [f"agent_{i}" if self.num_swarms == 1 else f"swarm {b} agent_{i}"
+                     for b, i in bad]
+            raise ValueError(f"actions must be finite; got NaN/inf for {names}")
         if (act < self._act_low).any() or (act > self._act_high).any():
             if self.out_of_bounds == "error":
                 raise ValueError("actions must lie inside the action space (motion part in "
                                  f"[-1, 1]; out_of_bounds='error'); got range "
-                                 f"[{act.min():.4g}, {act.max():.4g}]")
+                                 f"[{lo:.4g}, {hi:.4g}]")
+            if not self._warned_clip:
+                warnings.warn("actions outside the action space are clipped "
+                              "(out_of_bounds='clip'; pass out_of_bounds='error' to refuse them)",
+                              stacklevel=3)
+                self._warned_clip = True
             act = np.clip(act, self._act_low, self._act_high)
         return act
 
     def step(self, actions: Any) -> BatchedStep:
         """Advance all swarms by one period with ``actions (B, N, action_size)``.
 
-        Swarms whose episode ends (all agents finished, or ``max_cycles`` reached) are reset
-        before returning; see :class:`BatchedStep` for the outputs.
+        With ``autoreset`` the swarms whose episode ends (all agents finished, or
+        ``max_cycles`` reached) are reset before returning; see :class:`BatchedStep`.
         """
         state = self.state
         act = self.check_actions(actions)
         active = ~self._finished
-        if not active.all():
+        all_active = bool(active.all())
+        if not all_active:
             act = act * active[..., None]
         res = self.scenario.step(state, act, self._noise_rng)
         new = res.state
-        reward = np.where(active, res.reward, 0.0)
+        reward = res.reward if all_active else np.where(active, res.reward, 0.0)
         self._return += reward
         self._length += active
-        terminated = (res.terminated | ~new.alive) & active
+        self._sat_count += res.saturated
+        terminated = res.terminated | ~new.alive
+        if not all_active:
+            terminated &= active
         finished = self._finished | terminated
+        self._terminated = self._terminated | terminated
         at_limit = new.t >= self._max_cycles
         truncated = at_limit[:, None] & ~finished
         done = at_limit | finished.all(axis=-1)
         self._finished = finished | truncated
-        self._state = new
+        self._state, self._graph = new, res.graph
         final_obs = self.scenario.layout.flatten(res.obs)
-        ep_return, ep_length = self._return.copy(), self._length.copy()
+        self._obs = final_obs
         obs = final_obs
-        if done.any():
+        any_done = bool(done.any())
+        if any_done:
+            ep_return, ep_length = self._return.copy(), self._length.copy()
+        else:
+            ep_return, ep_length = self._return, self._length
+        out = BatchedStep(obs=obs, reward=reward, terminated=terminated, truncated=truncated,
+                          done=done, final_obs=final_obs, active=active, alive=new.alive.copy(),
+                          episode_return=ep_return, episode_length=ep_length,
+                          swarm_length=new.t, terms=res.terms, metrics=res.metrics,
+                          saturated=res.saturated, graph=res.graph)
+        if any_done and self.autoreset:
             idx = np.flatnonzero(done)
-            obs = final_obs.copy()
-            obs[idx] = self._reset_swarms(idx, None)
-        return BatchedStep(obs=obs, reward=reward, terminated=terminated, truncated=truncated,
-                           done=done, final_obs=final_obs, active=active, alive=new.alive.copy(),
-                           episode_return=ep_return, episode_length=ep_length,
-                           swarm_length=new.t.copy(), terms=res.terms, metrics=res.metrics,
-                           saturated=res.saturated)
+            out.swarm_length = new.t.copy()
+            self._reset_swarms(idx, None)
+            out.obs = self._obs
+        self.last = out
+        return out
+
+    # -- on-demand quantities --------------------------------------------------------------
+    def lambda2(self) -> np.ndarray:
+        """Algebraic connectivity λ2 of each swarm's current proximity graph ``(B,)``.
+
+        Computed when called (a dense eigen-decomposition up to 400 robots, sparse Lanczos
+        above), never as part of a step; 0 for a disconnected graph.
+        """
+        return np.asarray(self.graph.lambda2, dtype=float)
+
+    # -- rendering ------------------------------------------------------------------------
+    def render_swarm(self, b: int = 0, mode: str = "rgb_array"):
+        """Swarm ``b`` drawn as ``uint8 (H, W, 3)`` (``rgb_array``) or in a window (``human``)."""
+        check_choice("render mode", mode, RENDER_MODES)
+        from swarm_marl.render import SwarmRenderer
+
+        if self._renderer is None or self._renderer.mode != mode:
+            self.close()
+            self._renderer = SwarmRenderer(self.scenario, mode=mode)
+        if self.num_swarms == 1:
+            return self._renderer.draw(self.state, self.graph, index=0)
+        sub = self.state.select(slice(b, b + 1))
+        return self._renderer.draw(sub, self.scenario.perceive(sub), index=0)
+
+    def close(self) -> None:
+        """Close the renderer's window, if any."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self) -> dict:
+        d = dict(self.__dict__)
+        d["_renderer"] = None
+        return d
 
     def __repr__(self) -> str:
         return (f"BatchedSwarmEnv({self.scenario.name!r}, num_swarms={self.num_swarms}, "
                 f"n_agents={self.n_agents}, max_cycles={self._max_cycles})")
 
 
-def _split_options(options: Mapping[str, Any] | Sequence[Mapping[str, Any]] | None, batch: int,
-                   n: int, d: int):
-    """A function ``b -> options`` for swarm ``b`` (slices per-swarm initial positions)."""
-    if isinstance(options, (list, tuple)):
-        if len(options) != batch:
-            raise ValueError(f"options given as a list must have one dict per swarm "
-                             f"({batch}), got {len(options)}")
-        return lambda b: dict(options[b] or {})
-    options = dict(options or {})
-    given = options.get("initial_positions")
-    if given is None:
-        return lambda b: options
-    pos = np.asarray(given, dtype=float)
-    if pos.shape == (n, d):
-        return lambda b: options
-    if pos.shape != (batch, n, d):
-        raise ValueError(f"options['initial_positions'] must have shape ({n}, {d}) or "
-                         f"({batch}, {n}, {d}), got {pos.shape}")
-    return lambda b: {**options, "initial_positions": pos[b]}
+#: the engine under every adapter (the same class)
+SwarmEngine = BatchedSwarmEnv

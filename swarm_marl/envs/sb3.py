@@ -26,8 +26,15 @@ semantics are those of ``DummyVecEnv``):
   without a ``Monitor`` (the return is summed in float64; VecMonitor sums float32).
   ``VecMonitor`` also works and gives the same numbers, except that it reports the
   black-death stretch of an agent that finished early as one more, zero-return episode.
-* Every step: ``infos[k]["metrics"]`` (the swarm metrics of slot k's swarm, a dict of floats),
-  ``infos[k]["reward_terms"]`` (the agent's unweighted reward terms), ``infos[k]["saturated"]``.
+* Lean infos (default): a slot's info is empty except for what SB3 reads —
+  ``terminal_observation``, ``TimeLimit.truncated`` and ``episode`` on the steps where the slot
+  is done. The reward terms and metrics stay reachable as arrays:
+  ``venv.reward_terms`` (``{term: (B, N)}``, unweighted), ``venv.metrics`` (``{name: (B,)}``)
+  and ``venv.last_step`` (the engine's whole :class:`~swarm_marl.envs.batched.BatchedStep`) of
+  the last step; slot ``k`` is ``[k // N, k % N]``. With ``agent_infos=True`` every slot's info
+  also carries per-slot copies (``metrics``: its swarm's metrics as a dict of floats,
+  ``reward_terms``: its own terms, ``saturated``, ``TimeLimit.truncated``) for callbacks that
+  want them, at the cost of B·N dicts per step.
 * Seeding: ``seed(s)`` (what ``PPO(seed=s)`` calls) takes effect at the next ``reset()``:
   swarm ``b`` then draws from ``default_rng(SeedSequence(s).spawn(B)[b])``, so its starts
   depend only on ``(s, b)``, not on B (the per-step noise of stochastic fault options is one
@@ -55,7 +62,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from swarm_marl.envs.batched import BatchedSwarmEnv
+from swarm_marl.envs.batched import BatchedSwarmEnv, check_render_mode
 from swarm_marl.scenarios import Scenario
 
 # ``SwarmVecEnv`` (the class) is public too but built lazily by the module ``__getattr__``, so
@@ -64,12 +71,11 @@ __all__ = ["sb3_vec_env"]
 
 #: attributes that only ``set_attr`` on all slots at once may change (shared by all swarms)
 _SHARED_SETTABLE = ("max_cycles",)
-_RENDER_MODES = ("rgb_array", "human")
 
 
 def sb3_vec_env(scenario: str | Scenario = "aggregation", num_swarms: int = 1,
                 seed: int | None = None, render_mode: str | None = "rgb_array",
-                obs_mode: str = "flat", **config: Any):
+                obs_mode: str = "flat", agent_infos: bool = False, **config: Any):
     """The scenario as a Stable-Baselines3 ``VecEnv``, one slot per agent (B·N slots).
 
     Args:
@@ -82,6 +88,9 @@ def sb3_vec_env(scenario: str | Scenario = "aggregation", num_swarms: int = 1,
         obs_mode: only ``"flat"`` is supported (the flat float32 ``Box``; the field slices are
             in ``venv.observation_layout``). For ``"dict"`` observations use the PettingZoo
             env through SuperSuit.
+        agent_infos: also put per-slot copies of the metrics and reward terms into every
+            slot's info (off by default: the arrays are in ``venv.reward_terms`` and
+            ``venv.metrics``).
         **config: scenario parameters (``n_agents``, ``max_cycles``, ``reward_weights``, …)
             and ``out_of_bounds`` (``"clip"``, the default, or ``"error"``).
 
@@ -99,7 +108,7 @@ def sb3_vec_env(scenario: str | Scenario = "aggregation", num_swarms: int = 1,
                          "obs_mode='dict' use supersuit.pettingzoo_env_to_vec_env_v1("
                          "swarm_marl.parallel_env(name, obs_mode='dict'))")
     return _vec_env_class()(scenario, num_swarms=num_swarms, seed=seed,
-                            render_mode=render_mode, **config)
+                            render_mode=render_mode, agent_infos=agent_infos, **config)
 
 
 class _SlotView:
@@ -157,17 +166,17 @@ class _SwarmVecEnvImpl:
 
     def __init__(self, scenario: str | Scenario = "aggregation", num_swarms: int = 1,
                  seed: int | None = None, render_mode: str | None = "rgb_array",
-                 **config: Any) -> None:
-        if render_mode is not None and render_mode not in _RENDER_MODES:
-            raise ValueError(f"render_mode must be one of {list(_RENDER_MODES)} or None, got "
-                             f"{render_mode!r}")
+                 agent_infos: bool = False, **config: Any) -> None:
+        check_render_mode(render_mode)
+        if not isinstance(agent_infos, (bool, np.bool_)):
+            raise ValueError(f"agent_infos must be a bool, got {agent_infos!r}")
+        self.agent_infos = bool(agent_infos)
         self.batched = BatchedSwarmEnv(scenario, num_swarms=num_swarms, seed=seed, **config)
         b = self.batched
         self.num_swarms, self.n_agents = b.num_swarms, b.n_agents
         n_envs = b.num_swarms * b.n_agents
         self.render_mode = render_mode
         self._custom_attrs: list[dict[str, Any]] = [{} for _ in range(n_envs)]
-        self._renderer = None
         self._actions: np.ndarray | None = None
         self._pending_seed: tuple[int | None] | None = None
         self._t0 = time.time()
@@ -195,6 +204,27 @@ class _SwarmVecEnvImpl:
     def max_cycles(self) -> int:
         """Episode length in steps (shared by all swarms)."""
         return self.batched.max_cycles
+
+    @property
+    def last_step(self):
+        """The engine's :class:`~swarm_marl.envs.batched.BatchedStep` of the last step."""
+        if self.batched.last is None:
+            raise RuntimeError("no step taken since the last reset()")
+        return self.batched.last
+
+    @property
+    def reward_terms(self) -> dict[str, np.ndarray]:
+        """The last step's unweighted reward terms ``{term: (B, N)}`` (slot k = [k // N, k % N])."""
+        return self.last_step.terms
+
+    @property
+    def metrics(self) -> dict[str, np.ndarray]:
+        """The last step's swarm metrics ``{name: (B,)}``."""
+        return self.last_step.metrics
+
+    def lambda2(self) -> np.ndarray:
+        """λ2 of each swarm's current proximity graph ``(B,)``, computed now."""
+        return self.batched.lambda2()
 
     def slot(self, swarm: int, agent: int) -> int:
         """The slot index of agent ``agent`` of swarm ``swarm`` (``swarm * N + agent``)."""
@@ -242,28 +272,29 @@ class _SwarmVecEnvImpl:
         # black death: slots finished before their swarm (zero obs until the swarm resets)
         dead = ~self.batched.active.reshape(-1)
         if dead.any():
-            if obs is final:
-                obs = obs.copy()
+            obs = obs.copy()  # never write into the engine's observation array
             obs[dead] = 0.0
         rewards = out.reward.reshape(-1).astype(np.float32)
-
-        metrics = out.swarm_metrics()
-        names = list(out.terms)
-        terms = np.stack([out.terms[k] for k in names], axis=-1).reshape(n_envs, len(names))
-        terms = terms.tolist()
-        trunc = out.truncated.reshape(-1).tolist()
-        sat = out.saturated.reshape(-1).tolist()
-        infos = [{"metrics": dict(metrics[k // n]),
-                  "reward_terms": dict(zip(names, terms[k], strict=True)),
-                  "saturated": sat[k], "TimeLimit.truncated": trunc[k]} for k in range(n_envs)]
+        if self.agent_infos:
+            metrics = out.swarm_metrics()
+            terms = [t for row in out.agent_terms() for t in row]
+            trunc = out.truncated.reshape(-1).tolist()
+            sat = out.saturated.reshape(-1).tolist()
+            infos = [{"metrics": dict(metrics[k // n]), "reward_terms": terms[k],
+                      "saturated": sat[k], "TimeLimit.truncated": trunc[k]}
+                     for k in range(n_envs)]
+        else:
+            infos = [{} for _ in range(n_envs)]
         done_idx = np.flatnonzero(dones)
         if done_idx.size:
             was_active = out.active.reshape(-1)
+            trunc_flat = out.truncated.reshape(-1)
             ret = out.episode_return.reshape(-1)
             length = out.episode_length.reshape(-1)
             elapsed = round(time.time() - self._t0, 6)
             for k in done_idx.tolist():
                 info = infos[k]
+                info["TimeLimit.truncated"] = bool(trunc_flat[k])
                 if was_active[k]:
                     info["terminal_observation"] = final[k].copy()
                 else:
@@ -273,9 +304,7 @@ class _SwarmVecEnvImpl:
         return obs, rewards, dones, infos
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self.batched.close()
 
     # -- attributes -----------------------------------------------------------------------
     def _indices(self, indices) -> list[int]:
@@ -320,14 +349,7 @@ class _SwarmVecEnvImpl:
 
     # -- rendering ------------------------------------------------------------------------
     def _render_swarm(self, b: int, mode: str | None = None):
-        mode = mode or self.render_mode or "rgb_array"
-        from swarm_marl.render import SwarmRenderer
-
-        if self._renderer is None or self._renderer.mode != mode:
-            self.close()
-            self._renderer = SwarmRenderer(self.batched.scenario, mode=mode)
-        sub = self.batched.state.select(slice(b, b + 1))
-        return self._renderer.draw(sub, self.batched.scenario.perceive(sub), index=0)
+        return self.batched.render_swarm(b, mode or self.render_mode or "rgb_array")
 
     def render(self, mode: str | None = None):
         """Swarm 0 as ``uint8 (H, W, 3)`` (``rgb_array``), or drawn in a window (``human``)."""
@@ -336,8 +358,7 @@ class _SwarmVecEnvImpl:
             warnings.warn("render() called with render_mode=None; pass render_mode='rgb_array' "
                           "or 'human' to sb3_vec_env", stacklevel=2)
             return None
-        if mode not in _RENDER_MODES:
-            raise ValueError(f"render mode must be one of {list(_RENDER_MODES)}, got {mode!r}")
+        check_render_mode(mode)
         return self._render_swarm(0, mode)
 
     def get_images(self) -> Sequence[np.ndarray | None]:
@@ -348,11 +369,6 @@ class _SwarmVecEnvImpl:
             return [None] * self.num_envs
         frames = [self._render_swarm(b, "rgb_array") for b in range(self.num_swarms)]
         return [frames[k // self.n_agents] for k in range(self.num_envs)]
-
-    def __getstate__(self) -> dict:
-        d = dict(self.__dict__)
-        d["_renderer"] = None
-        return d
 
     def __repr__(self) -> str:
         b = self.batched

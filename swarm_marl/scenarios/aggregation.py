@@ -1,4 +1,4 @@
-"""Aggregation with local interactions (thesis Sec. 3.3; spec §3, §11.3).
+"""Aggregation with local interactions (thesis Sec. 3.3; docs/theory.md §3.3, §11.3).
 
 Description
 -----------
@@ -41,8 +41,9 @@ Per robot, ``Σ_term reward_weights[term] · term`` with (defaults in brackets):
 * ``effort`` [0.05]: ``-||v||² / k²``.
 
 Each term's value per agent is in ``infos[agent]["reward_terms"]``; swarm metrics
-(``radius_max``, ``radius_rms``, ``min_distance``, ``collisions``, ``components``, ``lambda2``,
-``saturation_fraction``, ``alive``) are in ``infos[agent]["metrics"]`` (``min_distance`` is -1
+(``radius_max``, ``radius_rms``, ``min_distance``, ``collisions``, ``components``,
+``saturation_fraction``, ``alive``; ``lambda2`` with ``compute_lambda2=True``, else on request
+through ``env.lambda2()``) are in ``infos[agent]["metrics"]`` (``min_distance`` is -1
 when fewer than two robots are alive; nothing is ever NaN or inf).
 
 Starting state
@@ -61,7 +62,7 @@ All :class:`~swarm_marl.scenarios.base.ScenarioParams` fields (``n_agents=10``, 
 ``visibility_radius=3``, ``max_speed=1``, ``dt=0.05``, ``max_cycles=500``, ``max_neighbors``,
 ``saturation="norm"``, ``interaction`` (exponential a=0.5, b=2, c=1: δ≈1.177, β≈0.858),
 ``reward_weights``, ``collision_distance=0.25``, ``init_spread``, ``connected_start=True``,
-``max_init_tries=100``, ``compute_lambda2`` (default: on up to 1000 robots), ``faults``), plus
+``max_init_tries=100``, ``compute_lambda2`` (default off: λ2 on request), ``faults``), plus
 the adapter's ``render_mode``, ``obs_mode`` and ``out_of_bounds``.
 
 Version history

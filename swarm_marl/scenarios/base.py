@@ -64,16 +64,13 @@ MAX_NEIGHBORS_CAP = 16
 #: allowed range of the physical scales (visibility_radius, max_speed; dt, distances ≤ SCALE_MAX)
 SCALE_MIN, SCALE_MAX = 1e-9, 1e9
 
-#: ``compute_lambda2=None`` reports λ2 for swarms up to this size
-LAMBDA2_AUTO_MAX_N = 1000
-
 
 # ---------------------------------------------------------------------------------------------
 # parameters
 # ---------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ScenarioParams:
-    """Parameters every scenario accepts (defaults: spec §11.3, the thesis' plotted set).
+    """Parameters every scenario accepts (defaults: docs/theory.md §11.3, the thesis' plotted set).
 
     Args:
         n_agents: number of robots n (>= 1).
@@ -94,9 +91,11 @@ class ScenarioParams:
         connected_start: resample starting positions until the proximity graph is connected
             (up to ``max_init_tries`` times, then a clear error).
         max_init_tries: resampling budget for ``connected_start`` (>= 1).
-        compute_lambda2: report λ2 in the metrics (an eigen-decomposition per step: dense up to
-            400 robots, sparse Lanczos above); ``None`` (default) means on for
-            ``n_agents <= LAMBDA2_AUTO_MAX_N`` (1000) and off above.
+        compute_lambda2: report λ2 in every step's metrics (an eigen-decomposition per step:
+            dense up to 400 robots, sparse Lanczos above). Off by default (``None`` is the
+            same as ``False``): a step then costs no eigen-decomposition, and λ2 of the current
+            graph is computed on request (``env.lambda2()``, ``LocalGraph.lambda2``); the
+            connectivity reward uses the connected components, not λ2.
         faults: robot failures, sensing and actuation noise: a
             :class:`~swarm_marl.core.faults.FaultModel`, a dict of its fields, or ``None``.
     """
@@ -115,7 +114,7 @@ class ScenarioParams:
     init_spread: float | None = None
     connected_start: bool = True
     max_init_tries: int = 100
-    compute_lambda2: bool | None = None
+    compute_lambda2: bool | None = False
     faults: Any = None
 
     #: reward terms of the scenario and their default weights
@@ -152,7 +151,7 @@ class ScenarioParams:
             raise ValueError(f"connected_start must be a bool, got {self.connected_start!r}")
         s("max_init_tries", check_int("max_init_tries", self.max_init_tries, low=1))
         if self.compute_lambda2 is None:
-            s("compute_lambda2", n <= LAMBDA2_AUTO_MAX_N)
+            s("compute_lambda2", False)
         elif not isinstance(self.compute_lambda2, (bool, np.bool_)):
             raise ValueError(f"compute_lambda2 must be a bool or None, got {self.compute_lambda2!r}")
         s("faults", make_fault_model(self.faults))
@@ -192,9 +191,6 @@ class ScenarioParams:
         if ("n_agents" in changes and "max_neighbors" not in changes
                 and self.max_neighbors == min(self.n_agents - 1, MAX_NEIGHBORS_CAP)):
             changes = dict(changes, max_neighbors=None)
-        if ("n_agents" in changes and "compute_lambda2" not in changes
-                and self.compute_lambda2 == (self.n_agents <= LAMBDA2_AUTO_MAX_N)):
-            changes = dict(changes, compute_lambda2=None)
         return dataclasses.replace(self, **changes)
 
     @classmethod
