@@ -1,56 +1,72 @@
-"""Distributed estimation and average consensus over directed graphs (spec §7, thesis Ch. 5).
+"""Distributed estimation and average consensus over directed graphs (docs/theory.md §5, thesis Ch. 5).
 
 Three algorithms, all purely broadcast (robot ``i`` uses only what its in-neighbours
 broadcast, its own incoming weights ``a_ij`` and its own initial value; never its
-out-neighbours or out-degree, spec §7 constraint (iv)):
+out-neighbours or out-degree, theory §5 constraint (iv)):
 
-* **Left-eigenvector estimation** (spec §7.3, Qu-Li-Lewis): ``Z[k+1] = P Z[k]``,
+* **Left-eigenvector estimation** (theory §5.2, Qu-Li-Lewis): ``Z[k+1] = P Z[k]``,
   ``Z[0] = I``; row ``i`` is robot ``i``'s estimate ``z_i`` of ``gamma^T`` and
   ``z_ii -> gamma_i`` on strongly connected graphs.
-* **Finite-time strong-connectivity verification** (spec §7.4): boolean supports
+* **Finite-time strong-connectivity verification** (theory §5.2.1-§5.2.2): boolean supports
   ``sigma_i`` propagated to round ``n-1``, a flag raised at ``n-1`` if ``sigma_i`` has a
   zero, flags flooded until round ``2(n-1)``, when every robot holds the same verdict.
-* **Average consensus concurrent with the estimation** (spec §7.5):
+* **Average consensus concurrent with the estimation** (theory §5.3):
   ``x[k+1] = P x[k] + (w[k+1] - w[k]) * x0`` with ``w_i = 1 / (n z_ii)``; exact average.
   Alternatives: ``"plain"`` (``x[k+1] = P x[k]``, converges to ``gamma^T x0``) and
   ``"balancing"`` (in-weights scaled by ``gamma_i``, ACC 2013 variant; exact only with the
-  exact ``gamma``, *not* with the running estimate, spec §7.5).
+  exact ``gamma``, *not* with the running estimate, theory §5.3).
 
-Each algorithm exists in two forms:
+The round itself is one kernel, :func:`swarm_marl.core.comm.consensus_round` (what robot
+``i`` does with its inbox), which every form here and the ``consensus_rendezvous`` policy
+(:mod:`baselines.rendezvous`) call. Each algorithm is run in two forms:
 
-* ``form="matrix"``: matrix products, vectorized over robots and over leading batch axes of
-  ``A`` (shape ``(..., n, n)``); :class:`DigraphConsensus` is the same kernel as a per-round
-  stateful object for policies that run the estimators through a message channel.
-* ``form="message_passing"``: a slow reference in which every robot is simulated
-  separately and updates only from its inbox of ``(a_ij, message_j)`` pairs. Tests check
-  that both forms agree.
+* ``form="matrix"``: the kernel on the whole swarm at once, every robot's inbox being the
+  broadcasts of all robots weighted by its row of ``A``: matrix products, vectorized over
+  robots and over leading batch axes of ``A`` (shape ``(..., n, n)``);
+  :class:`DigraphConsensus` runs it as a per-round stateful object.
+* ``form="message_passing"``: every robot is simulated separately and runs the kernel on
+  its own inbox of ``(a_ij, message_j)`` pairs, the messages of its in-neighbours only.
+  Tests check that both forms agree, and the kernel against a plain-loop reference.
 
-Numerical hygiene (spec §10.10): the support test uses booleans, never ``z > 0``. The
+Numerical hygiene (theory §10.10): the support test uses booleans, never ``z > 0``. The
 division by ``z_ii`` happens only while ``z_ii`` is guaranteed positive (``k <= 2(n-1)``,
 ``z_ii >= p_ii^k > 0``) or after a positive verdict, and is further guarded against
 underflow by :data:`Z_FLOOR`. If the verdict at round ``2(n-1)`` is "not strongly
 connected", the correction stops: ``w`` is frozen and ``x`` falls back to plain consensus
 ``x[k+1] = P x[k]`` (finite, but not the average). No NaN is produced.
 
-Numerical caveat of the corrected method (found in testing; not stated in the spec): while
+Numerical caveat of the corrected method (found in testing; theory §5.3): while
 ``z_ii[k] ~ p_ii^k`` (a robot without short return walks, e.g. on a sparse ring) the weight
 ``w_i = 1/(n z_ii)`` reaches ``1/(n p_ii^k)`` and ``x`` grows by the same factor before the
 correction cancels it; the rounding committed meanwhile stays in the result. On a pure
 directed ring with ``epsilon = 0.9/d_max`` (``p_ii = 0.1``) the final error is ~1e-10 for
-``n = 8``, ~1e-6 for ``n = 12`` and O(10) for ``n = 20``; with ``epsilon = 0.5/d_max`` it is
+``n = 8``, ~1e-6 for ``n = 12`` and ~1e11 (useless) for ``n = 20`` (x0 ~ U(0, 10), 3000
+rounds); with ``epsilon = 0.5/d_max`` it is
 below 1e-11 for ``n = 20``. The S6 graphs (ring plus chords) are unaffected (~1e-14 up to
 ``n = 100``). Prefer a smaller ``epsilon`` (larger ``p_ii``) on sparse graphs.
 """
 
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from swarm_marl.core.comm import default_epsilon, perron_matrix, validate_adjacency
+from swarm_marl.core._validate import check_choice, check_int
+from swarm_marl.core.comm import (
+    CONSENSUS_METHODS,
+    Z_FLOOR,
+    ConsensusMessage,
+    ConsensusState,
+    consensus_message,
+    consensus_round,
+    consensus_start,
+    consensus_verdict,
+    resolve_epsilon,
+    validate_adjacency,
+    verification_rounds,
+)
 
 __all__ = [
     "FORMS",
@@ -65,40 +81,24 @@ __all__ = [
     "verify_strong_connectivity",
 ]
 
-METHODS = ("corrected", "plain", "balancing")
-"""Average-consensus methods accepted by :func:`average_consensus`."""
+METHODS = CONSENSUS_METHODS
+"""Average-consensus methods accepted by :func:`average_consensus` (``corrected``,
+``plain``, ``balancing``; those of :func:`swarm_marl.core.comm.consensus_round`)."""
 
 FORMS = ("matrix", "message_passing")
 """Implementation forms accepted by the public functions."""
 
-Z_FLOOR = 1e-150
-"""Below this ``z_ii`` the weight ``w_i = 1/(n z_ii)`` is not updated (underflow guard)."""
+# Z_FLOOR (the underflow guard of w_i = 1/(n z_ii)) and verification_rounds (the verdict
+# round 2(n_bound - 1)) belong to the kernel in swarm_marl.core.comm; exported here too.
 
 
 # --------------------------------------------------------------------------- validation
 
 
-def _check_int(value: object, name: str, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
-        raise ValueError(f"{name} must be an integer >= {low}; got {value!r}")
-    return int(value)
-
-
-def _check_choice(value: object, name: str, choices: tuple[str, ...]) -> str:
-    if value not in choices:
-        raise ValueError(f"{name} must be one of {list(choices)}; got {value!r}")
-    return str(value)
-
-
-def verification_rounds(n_bound: int) -> int:
-    """Round ``2(n_bound - 1)`` at which every robot's verdict is final (spec §7.4)."""
-    return 2 * (_check_int(n_bound, "n_bound", 1) - 1)
-
-
 def _resolve_n_bound(n_bound: int | None, n: int) -> int:
     if n_bound is None:
         return n
-    n_bound = _check_int(n_bound, "n_bound", 1)
+    n_bound = check_int("n_bound", n_bound, low=1)
     if n_bound < n:
         raise ValueError(f"n_bound must be >= the number of robots n = {n}; got {n_bound}")
     return n_bound
@@ -137,25 +137,17 @@ def _split_values(
     return (x0[..., None] if scalar else x0), scalar
 
 
-def _inverse_weight(
-    zii: NDArray[np.float64], n: int, w_prev: NDArray[np.float64], allowed: NDArray[np.bool_]
-) -> NDArray[np.float64]:
-    """``w_i = 1/(n z_ii)`` where allowed and ``z_ii > Z_FLOOR``; else keep ``w_prev``."""
-    ok = allowed & (zii > Z_FLOOR)
-    return np.where(ok, 1.0 / (n * np.where(ok, zii, 1.0)), w_prev)
-
-
 # --------------------------------------------------------------------------- matrix form
 
 
 class DigraphConsensus:
-    """Per-round state of the §7.3-§7.5 estimators, vectorized over robots and batches.
+    """Per-round state of the theory §5.2-§5.3 estimators, vectorized over robots and batches.
 
     One object runs, in lock-step, the left-eigenvector estimate ``z``, the support
     ``sigma`` and ``flag`` of the verification, and the consensus value ``x`` of the chosen
     method. Each :meth:`step` is one synchronous broadcast round over the adjacency that was
     actually delivered in that round (it may change between rounds, e.g. after
-    :func:`swarm_marl.core.comm.drop_packets`; the guarantees of spec §7 then no longer
+    :func:`swarm_marl.core.comm.drop_packets`; the guarantees of theory §5 then no longer
     hold, A5.1).
 
     Example::
@@ -166,13 +158,15 @@ class DigraphConsensus:
         est.x, est.gamma_hat, est.verdict
 
     Attributes:
-        z: ``(..., n, n)`` estimates, row ``i`` is robot ``i``'s ``z_i`` (Eq. §7.3).
+        z: ``(..., n, n)`` estimates, row ``i`` is robot ``i``'s ``z_i`` (theory §5.2).
         sigma: ``(..., n, n)`` bool supports (tracked during the verification phase, i.e. up
             to round ``2(n_bound - 1)``; on a fixed graph they are final after ``n - 1``).
-        flag: ``(..., n)`` bool "some robot cannot reach someone" flags (spec §7.4).
+        flag: ``(..., n)`` bool "some robot cannot reach someone" flags (theory §5.2.2).
         w: ``(..., n)`` weights ``1/(n z_ii)`` of the corrected method.
         x0: ``(..., n, m)`` initial values.
         round: number of rounds performed.
+        state: the kernel's :class:`~swarm_marl.core.comm.ConsensusState` (the attributes
+            above read its fields); None before :meth:`init`.
     """
 
     def __init__(
@@ -185,19 +179,20 @@ class DigraphConsensus:
         """Configure the estimator (state is created by :meth:`init`).
 
         Args:
-            method: ``"corrected"`` (spec §7.5, exact), ``"plain"`` or ``"balancing"``.
+            method: ``"corrected"`` (theory §5.3, exact), ``"plain"`` or ``"balancing"``.
             epsilon: common step size (A5.4), checked against each round's ``A``;
                 ``None`` uses ``0.9 / d_max`` of each round's ``A``.
-            n_bound: known upper bound ``n_bar >= n`` for the finite-time test (§10.9);
+            n_bound: known upper bound ``n_bar >= n`` for the finite-time test (theory §10.9);
                 ``None`` uses ``n``.
             gamma: exact ``gamma`` for ``method="balancing"``; ``None`` uses the running
-                estimate ``z_ii`` (not exact, spec §7.5).
+                estimate ``z_ii`` (not exact, theory §5.3).
         """
-        self.method = _check_choice(method, "method", METHODS)
+        self.method = check_choice("method", method, METHODS)
         self.epsilon = epsilon
         self._n_bound_arg = n_bound
         self._gamma_arg = gamma
         self.round = 0
+        self.state: ConsensusState | None = None
 
     # ---------------------------------------------------------------- state
     def init(self, x0: ArrayLike, n: int | None = None) -> DigraphConsensus:
@@ -216,7 +211,7 @@ class DigraphConsensus:
         x0v = x0[:, None] if self._scalar else x0
         if x0v.ndim < 2 or x0v.shape[-2] < 1:
             raise ValueError(f"x0 must have shape (n,) or (..., n, m); got shape {x0.shape}")
-        if n is not None and _check_int(n, "n", 1) != x0v.shape[-2]:
+        if n is not None and check_int("n", n, low=1) != x0v.shape[-2]:
             raise ValueError(f"n = {n} does not match x0's robot axis of length {x0v.shape[-2]}")
         if not np.all(np.isfinite(x0v)):
             raise ValueError("x0 must be finite (no NaN or inf)")
@@ -224,22 +219,39 @@ class DigraphConsensus:
         self.batch_shape = x0v.shape[:-2]
         self.n_bound = _resolve_n_bound(self._n_bound_arg, self.n)
         self._gamma = _check_gamma(self._gamma_arg, self.method, self.batch_shape + (self.n,))
-        eye = np.eye(self.n)
-        self.z = np.broadcast_to(eye, self.batch_shape + eye.shape).copy()
-        self.sigma = self.z > 0
-        self.flag = np.zeros(self.batch_shape + (self.n,), dtype=bool)
-        self.w = np.full(self.batch_shape + (self.n,), 1.0 / self.n)
-        self.x0 = x0v.copy()
-        self._x = self.w[..., None] * self.x0 if self.method == "corrected" else self.x0.copy()
+        self.state = consensus_start(x0v, method=self.method, n_bound=self.n_bound)
         self.round = 0
-        self._verdict: NDArray[np.bool_] | None = None
-        self._end_of_round_checks()
         return self
+
+    @property
+    def z(self) -> NDArray[np.float64]:
+        """``(..., n, n)`` estimates, row ``i`` is robot ``i``'s ``z_i``."""
+        return self.state.z
+
+    @property
+    def sigma(self) -> NDArray[np.bool_]:
+        """``(..., n, n)`` bool supports ``sigma_i``."""
+        return self.state.sigma
+
+    @property
+    def flag(self) -> NDArray[np.bool_]:
+        """``(..., n)`` bool flags ``flag_i``."""
+        return self.state.flag
+
+    @property
+    def w(self) -> NDArray[np.float64]:
+        """``(..., n)`` weights ``1/(n z_ii)`` of the corrected method."""
+        return self.state.w
+
+    @property
+    def x0(self) -> NDArray[np.float64]:
+        """``(..., n, m)`` initial values."""
+        return self.state.x0
 
     @property
     def x(self) -> NDArray[np.float64]:
         """Consensus values, same layout as the ``x0`` given to :meth:`init`."""
-        return self._x[..., 0] if self._scalar else self._x
+        return self.state.x[..., 0] if self._scalar else self.state.x
 
     @property
     def gamma_hat(self) -> NDArray[np.float64]:
@@ -248,13 +260,15 @@ class DigraphConsensus:
 
     @property
     def reaches_me(self) -> NDArray[np.bool_]:
-        """``sigma_i`` all ones: every robot reaches robot ``i`` (local answer, §7.4)."""
+        """``sigma_i`` all ones: every robot reaches robot ``i`` (local answer, theory §5.2.1)."""
         return self.sigma.all(axis=-1)
 
     @property
     def verdict(self) -> NDArray[np.bool_] | None:
         """Per-robot verdict ``True`` = strongly connected, from round ``2(n_bound-1)`` on."""
-        return None if self._verdict is None else self._verdict.copy()
+        if self.round < verification_rounds(self.n_bound):
+            return None
+        return consensus_verdict(self.state, self.n_bound)[1]
 
     # ---------------------------------------------------------------- dynamics
     def step(self, A: ArrayLike, epsilon: ArrayLike | None = None) -> DigraphConsensus:
@@ -268,7 +282,7 @@ class DigraphConsensus:
         Returns:
             ``self``, for chaining.
         """
-        if not hasattr(self, "z"):
+        if self.state is None:
             raise RuntimeError("call init(x0) before step(A)")
         A = validate_adjacency(A)
         if A.shape[-1] != self.n or (
@@ -279,124 +293,63 @@ class DigraphConsensus:
                 f"broadcast); got shape {A.shape}"
             )
         eps = self.epsilon if epsilon is None else epsilon
-        return self._advance(A, perron_matrix(A, eps))
+        return self._advance(A, resolve_epsilon(A, eps))
 
-    def _advance(self, A: NDArray[np.float64], P: NDArray[np.float64]) -> DigraphConsensus:
-        """The round's update from a validated ``A`` and its Perron matrix ``P``."""
-        z_new = P @ self.z
-        if self.round < verification_rounds(self.n_bound):
-            hears = (A > 0).astype(float)
-            self.sigma = self.sigma | (hears @ self.sigma.astype(float) > 0)
-            self.flag = self.flag | (hears @ self.flag[..., None].astype(float) > 0)[..., 0]
-        self._x = self._consensus_step(P, z_new)
-        self.z = z_new
+    def _advance(self, A: NDArray[np.float64], eps: NDArray[np.float64]) -> DigraphConsensus:
+        """The round from a validated ``A`` and its checked step size ``eps`` (per graph):
+        the kernel on the whole swarm, every robot's inbox being everybody's broadcast
+        weighted by its row of ``A``."""
+        self.state = consensus_round(self.state, A, consensus_message(self.state),
+                                     eps[..., None], method=self.method, n_bound=self.n_bound,
+                                     gamma=self._gamma)
         self.round += 1
-        self._end_of_round_checks()
         return self
-
-    def _consensus_step(
-        self, P: NDArray[np.float64], z_new: NDArray[np.float64]
-    ) -> NDArray[np.float64]:
-        Px = P @ self._x
-        if self.method == "plain":
-            return Px
-        if self.method == "balancing":
-            g = self.gamma_hat if self._gamma is None else self._gamma
-            return self._x + g[..., None] * (Px - self._x)
-        allowed = np.full(self.w.shape, self.round < verification_rounds(self.n_bound))
-        if self._verdict is not None:
-            allowed |= self._verdict
-        zii_new = np.diagonal(z_new, axis1=-2, axis2=-1)
-        w_new = _inverse_weight(zii_new, self.n, self.w, allowed)
-        x_new = Px + (w_new - self.w)[..., None] * self.x0
-        self.w = w_new
-        return x_new
-
-    def _end_of_round_checks(self) -> None:
-        """Local support check at round ``n_bound-1``; verdict at ``2(n_bound-1)``."""
-        if self.round == self.n_bound - 1:
-            self.flag = self.flag | ~self.sigma.all(axis=-1)
-        if self.round == verification_rounds(self.n_bound):
-            self._verdict = ~self.flag
 
 
 # --------------------------------------------------------------------------- message passing
 
 
-@dataclass
-class _Broadcast:
-    """What robot ``j`` broadcasts in one round (spec §7.5: ``z_j, x_j, sigma_j, flag_j``)."""
-
-    z: NDArray[np.float64]
-    sigma: NDArray[np.bool_]
-    flag: bool
-    x: NDArray[np.float64]
-
-
-@dataclass
 class _LocalRobot:
-    """One robot of the message-passing reference; knows only its own data (A5.3-A5.5)."""
+    """One robot of the message-passing form; knows only its own data (A5.3-A5.5).
 
-    index: int
-    n: int
-    n_bound: int
-    epsilon: float
-    method: str
-    x0: NDArray[np.float64]
-    gamma_i: float | None
-    z: NDArray[np.float64]
-    sigma: NDArray[np.bool_]
-    flag: bool
-    w: float
-    x: NDArray[np.float64]
-    round: int = 0
-    verdict: bool | None = None
+    Its state is the kernel's :class:`~swarm_marl.core.comm.ConsensusState` for one robot
+    (robot axis of length 1) of a swarm of ``n``.
+    """
 
-    @classmethod
-    def start(cls, index: int, n: int, n_bound: int, epsilon: float, method: str,
-              x0: NDArray[np.float64], gamma_i: float | None) -> _LocalRobot:
-        e = np.zeros(n)
-        e[index] = 1.0
-        x = x0 / n if method == "corrected" else x0.copy()
-        robot = cls(index, n, n_bound, epsilon, method, x0.copy(), gamma_i, e, e > 0, False,
-                    1.0 / n, x)
-        robot._end_of_round_checks()
-        return robot
+    def __init__(self, index: int, n: int, n_bound: int, epsilon: float, method: str,
+                 x0: NDArray[np.float64], gamma_i: float | None) -> None:
+        self.n_bound, self.epsilon, self.method = n_bound, epsilon, method
+        self.gamma = None if gamma_i is None else np.array([gamma_i])
+        self.state = consensus_start(x0[None], n=n, index=[index], method=method,
+                                     n_bound=n_bound)
 
-    def broadcast(self) -> _Broadcast:
-        return _Broadcast(self.z.copy(), self.sigma.copy(), self.flag, self.x.copy())
+    @property
+    def z(self) -> NDArray[np.float64]:
+        return self.state.z[0]
 
-    def update(self, inbox: list[tuple[float, _Broadcast]]) -> None:
+    @property
+    def x(self) -> NDArray[np.float64]:
+        return self.state.x[0]
+
+    @property
+    def verdict(self) -> bool | None:
+        decided, verdict = consensus_verdict(self.state, self.n_bound)
+        return bool(verdict[0]) if decided[0] else None
+
+    def broadcast(self) -> ConsensusMessage:
+        """This round's message ``(z_i, x_i, sigma_i, flag_i)``."""
+        return ConsensusMessage(*(np.copy(field[0]) for field in consensus_message(self.state)))
+
+    def update(self, inbox: list[tuple[float, ConsensusMessage]]) -> None:
         """One round from the in-neighbours' messages and the own incoming weights ``a_ij``."""
-        eps, i = self.epsilon, self.index
-        p_ii = 1.0 - eps * sum(a for a, _ in inbox)
-        z_new = p_ii * self.z + sum((eps * a * m.z for a, m in inbox), np.zeros(self.n))
-        px = p_ii * self.x + sum((eps * a * m.x for a, m in inbox), np.zeros_like(self.x))
-        r_final = verification_rounds(self.n_bound)
-        if self.round < r_final:
-            for _, m in inbox:
-                self.sigma = self.sigma | m.sigma
-                self.flag = self.flag or m.flag
-        if self.method == "plain":
-            x_new = px
-        elif self.method == "balancing":
-            g = self.z[i] if self.gamma_i is None else self.gamma_i
-            x_new = self.x + g * (px - self.x)
-        else:
-            allowed = self.round < r_final or bool(self.verdict)
-            ok = allowed and z_new[i] > Z_FLOOR
-            w_new = 1.0 / (self.n * z_new[i]) if ok else self.w
-            x_new = px + (w_new - self.w) * self.x0
-            self.w = w_new
-        self.z, self.x = z_new, x_new
-        self.round += 1
-        self._end_of_round_checks()
-
-    def _end_of_round_checks(self) -> None:
-        if self.round == self.n_bound - 1:
-            self.flag = self.flag or not bool(self.sigma.all())
-        if self.round == verification_rounds(self.n_bound):
-            self.verdict = not self.flag
+        n, m = self.state.z.shape[-1], self.state.x.shape[-1]
+        weights = np.array([[a for a, _ in inbox]], dtype=float).reshape(1, len(inbox))
+        empty = ConsensusMessage(np.zeros((0, n)), np.zeros((0, m)), np.zeros((0, n), bool),
+                                 np.zeros(0, bool))
+        msgs = ConsensusMessage(*(np.stack(f) for f in zip(*(msg for _, msg in inbox),
+                                                           strict=True))) if inbox else empty
+        self.state = consensus_round(self.state, weights, msgs, self.epsilon,
+                                     method=self.method, n_bound=self.n_bound, gamma=self.gamma)
 
 
 def _simulate_robots(
@@ -412,8 +365,8 @@ def _simulate_robots(
     ``A[i, j] > 0`` and hands robot ``i`` only its own weight ``a_ij`` with it."""
     n = A.shape[-1]
     robots = [
-        _LocalRobot.start(i, n, n_bound, epsilon, method, x0v[i],
-                          None if gamma is None else float(gamma[i]))
+        _LocalRobot(i, n, n_bound, epsilon, method, x0v[i],
+                    None if gamma is None else float(gamma[i]))
         for i in range(n)
     ]
     for _ in range(rounds):
@@ -429,8 +382,7 @@ def _message_passing_inputs(A: ArrayLike, epsilon: ArrayLike | None) -> tuple[ND
         raise ValueError(
             f"form='message_passing' takes a single graph A of shape (n, n); got {A.shape}"
         )
-    perron_matrix(A, epsilon)  # validates epsilon against 1/d_max
-    return A, float(default_epsilon(A) if epsilon is None else epsilon)
+    return A, float(resolve_epsilon(A, epsilon))
 
 
 # --------------------------------------------------------------------------- public API
@@ -439,7 +391,7 @@ def _message_passing_inputs(A: ArrayLike, epsilon: ArrayLike | None) -> tuple[ND
 def estimate_left_eigenvector(
     A: ArrayLike, rounds: int, epsilon: ArrayLike | None = None, form: str = "matrix"
 ) -> NDArray[np.float64]:
-    """Left-eigenvector estimates after ``rounds`` rounds (spec §7.3): ``Z = P^rounds``.
+    """Left-eigenvector estimates after ``rounds`` rounds (theory §5.2): ``Z = P^rounds``.
 
     Args:
         A: weighted adjacency ``(..., n, n)`` (batched in the matrix form).
@@ -449,26 +401,26 @@ def estimate_left_eigenvector(
 
     Returns:
         ``Z`` of shape ``(..., n, n)``: row ``i`` is robot ``i``'s estimate of ``gamma^T``;
-        rows sum to 1 and ``Z[i, i] > 0`` for every ``K`` (spec §7.3).
+        rows sum to 1 and ``Z[i, i] > 0`` for every ``K`` (theory §5.2).
     """
-    form = _check_choice(form, "form", FORMS)
-    rounds = _check_int(rounds, "rounds", 0)
+    form = check_choice("form", form, FORMS)
+    rounds = check_int("rounds", rounds, low=0)
     if form == "message_passing":
         A, eps = _message_passing_inputs(A, epsilon)
         robots = _simulate_robots(A, np.zeros((A.shape[0], 1)), rounds, eps, "plain",
                                   A.shape[0], None)
         return np.stack([robot.z for robot in robots])
     A = validate_adjacency(A)
-    P = perron_matrix(A, epsilon)
-    Z = np.broadcast_to(np.eye(A.shape[-1]), A.shape).copy()
+    eps = resolve_epsilon(A, epsilon)
+    est = DigraphConsensus(method="plain").init(np.zeros(A.shape[:-1] + (0,)))
     for _ in range(rounds):
-        Z = P @ Z
-    return Z
+        est._advance(A, eps)
+    return est.z
 
 
 @dataclass(frozen=True)
 class VerificationHistory:
-    """Per-round record of the finite-time verification (spec §7.4), for plots and tests.
+    """Per-round record of the finite-time verification (theory §5.2.1-§5.2.2), for plots and tests.
 
     Attributes:
         sigma: ``(R + 1, ..., n, n)`` bool supports ``sigma_i[k]``, ``R = 2(n_bound-1)``.
@@ -490,22 +442,22 @@ class VerificationHistory:
 def strong_connectivity_history(
     A: ArrayLike, n_bound: int | None = None
 ) -> VerificationHistory:
-    """Run the §7.4 verification for ``2(n_bound-1)`` rounds and record every round.
+    """Run the theory §5.2.1-§5.2.2 verification for ``2(n_bound-1)`` rounds and record every round.
 
     Args:
         A: weighted adjacency ``(..., n, n)``.
-        n_bound: known bound ``n_bar >= n`` (§10.9); ``None`` uses ``n``.
+        n_bound: known bound ``n_bar >= n`` (theory §10.9); ``None`` uses ``n``.
 
     Returns:
         A :class:`VerificationHistory`.
     """
     A = validate_adjacency(A)
     n = A.shape[-1]
-    est = DigraphConsensus(method="plain", n_bound=n_bound).init(np.zeros(A.shape[:-1] + (1,)))
-    P = perron_matrix(A)
+    est = DigraphConsensus(method="plain", n_bound=n_bound).init(np.zeros(A.shape[:-1] + (0,)))
+    eps = resolve_epsilon(A)
     sigma, flag = [est.sigma.copy()], [est.flag.copy()]
     for _ in range(verification_rounds(est.n_bound)):
-        est._advance(A, P)
+        est._advance(A, eps)
         sigma.append(est.sigma.copy())
         flag.append(est.flag.copy())
     sig = np.stack(sigma)
@@ -520,20 +472,20 @@ def strong_connectivity_history(
 def verify_strong_connectivity(
     A: ArrayLike, n_bound: int | None = None, form: str = "matrix"
 ) -> NDArray[np.bool_]:
-    """Each robot's verdict after ``2(n_bound-1)`` rounds (spec §7.4); ``True`` = SC.
+    """Each robot's verdict after ``2(n_bound-1)`` rounds (theory §5.2.2); ``True`` = SC.
 
     All robots reach the same verdict, and it equals the true strong connectivity of the
-    graph (reconstructed Thm 5.2.1 and the notification claim of spec §7.4).
+    graph (reconstructed Thm 5.2.1 and the notification claim of theory §5.2.2).
 
     Args:
         A: weighted adjacency ``(..., n, n)`` (batched in the matrix form).
-        n_bound: known bound ``n_bar >= n`` (§10.9); ``None`` uses ``n``.
+        n_bound: known bound ``n_bar >= n`` (theory §10.9); ``None`` uses ``n``.
         form: ``"matrix"`` or ``"message_passing"`` (single graph only).
 
     Returns:
         ``(..., n)`` bool verdicts.
     """
-    form = _check_choice(form, "form", FORMS)
+    form = check_choice("form", form, FORMS)
     if form == "matrix":
         return strong_connectivity_history(A, n_bound).verdict
     A, eps = _message_passing_inputs(A, None)
@@ -554,7 +506,7 @@ def average_consensus(
     form: str = "matrix",
     n_bound: int | None = None,
 ) -> NDArray[np.float64]:
-    """Consensus values after ``rounds`` rounds, run concurrently with §7.3 (spec §7.5).
+    """Consensus values after ``rounds`` rounds, run concurrently with theory §5.2 (§5.3).
 
     Methods:
         * ``"corrected"`` (default): ``x_i[0] = x_i0 / n``,
@@ -567,7 +519,7 @@ def average_consensus(
           its own in-weights by ``g_i``, ACC 2013). With ``gamma`` given (``g = gamma``) the
           sum is preserved and the limit is the mean (slowly: the step is scaled by
           ``gamma_i ~ 1/n``). With ``gamma=None`` the running estimate ``g_i = z_ii[k]`` is
-          used from ``k = 0``, which is **not exact** (spec §7.5).
+          used from ``k = 0``, which is **not exact** (theory §5.3).
 
     Args:
         A: weighted adjacency ``(..., n, n)`` (batched in the matrix form).
@@ -586,9 +538,9 @@ def average_consensus(
         ValueError: on an invalid ``A``, ``x0``, ``rounds``, ``epsilon``, ``method``,
             ``gamma`` or ``form`` (the message names the parameter).
     """
-    method = _check_choice(method, "method", METHODS)
-    form = _check_choice(form, "form", FORMS)
-    rounds = _check_int(rounds, "rounds", 0)
+    method = check_choice("method", method, METHODS)
+    form = check_choice("form", form, FORMS)
+    rounds = check_int("rounds", rounds, low=0)
     A = validate_adjacency(A)
     n = A.shape[-1]
     x0v, scalar = _split_values(x0, A.ndim - 2, n)
@@ -598,9 +550,9 @@ def average_consensus(
         robots = _simulate_robots(A, x0v, rounds, eps, method, _resolve_n_bound(n_bound, n), g)
         x = np.stack([robot.x for robot in robots])
     else:
-        P = perron_matrix(A, epsilon)
+        eps = resolve_epsilon(A, epsilon)
         est = DigraphConsensus(method, epsilon, n_bound, gamma).init(x0v)
         for _ in range(rounds):
-            est._advance(A, P)
+            est._advance(A, eps)
         x = est.x
     return x[..., 0] if scalar else x

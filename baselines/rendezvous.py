@@ -1,34 +1,36 @@
 """``consensus_rendezvous``: the Chapter 5 estimators run through the ``rendezvous`` message channel.
 
-A decentralized, stateful policy (spec §7.3-§7.5, §10.8-§10.10). Every robot i keeps its own
+A decentralized, stateful policy (docs/theory.md §5.2-§5.3, §10.8-§10.10). Every robot i keeps its own
 state (z_i, sigma_i, flag_i, w_i, x_i, round) and, each round, reads **only its observation**:
 the messages its in-neighbours broadcast in the last round, the weights ``a_ij`` of those
 incoming links (A5.5), its own index, n (A5.3) and its own initial value x_i⁰. It then
 
-1. updates the left-eigenvector estimate ``z_i <- p_ii z_i + Σ_j p_ij z_j`` (§7.3),
+1. updates the left-eigenvector estimate ``z_i <- p_ii z_i + Σ_j p_ij z_j`` (theory §5.2),
 2. during the first 2(n̄-1) rounds ORs the in-neighbours' supports and flags into its own,
    raises its flag at round n̄-1 if its support has a zero, and at round 2(n̄-1) reads the
-   verdict "strongly connected" iff its flag is down (§7.4),
+   verdict "strongly connected" iff its flag is down (theory §5.2.1-§5.2.2),
 3. runs the corrected average consensus ``x_i <- Σ_j p_ij x_j + (w_i' - w_i) x_i⁰`` with
-   ``w_i = 1/(n z_ii)`` (§7.5), concurrently with 1,
+   ``w_i = 1/(n z_ii)`` (theory §5.3), concurrently with 1,
 4. broadcasts ``(z_i, x_i, sigma_i, flag_i)`` and moves toward x_i (``target="positions"``;
    saturated by :func:`swarm_marl.core.saturation.velocity_to_action`), or reports x_i as
    its estimate (``target="measurement"``).
 
 with ``p_ij = eps_i a_ij`` and ``p_ii = 1 - eps_i d_i``, ``d_i = Σ_j a_ij`` over the links
 heard this round. ``epsilon="local"`` (default) uses the node-local step
-``eps_i = epsilon_fraction / d_i`` (spec §7.1 variant, no global knowledge; the correction
+``eps_i = epsilon_fraction / d_i`` (theory §5.1.1 variant, no global knowledge; the correction
 stays exact because it uses P's own Perron vector); a number is the common eps of A5.4, which
 must satisfy ``eps d_i < 1`` at every robot. The default fraction 0.5 keeps ``p_ii = 0.5``: the
 corrected method loses accuracy when ``p_ii`` is small on sparse graphs (see
 :mod:`baselines.consensus`).
 
-The update is the per-robot (message-passing) form of
-:class:`baselines.consensus.DigraphConsensus`, vectorized over swarms, robots and message
-slots; the tests check it against the matrix form round by round. Its guards are the same
-(:data:`~baselines.consensus.Z_FLOOR`, the weight frozen after a negative verdict).
+The update is the one consensus kernel, :func:`swarm_marl.core.comm.consensus_round`, that
+:class:`baselines.consensus.DigraphConsensus` runs too, here on each robot's own inbox slots
+(``per_receiver=True``), vectorized over swarms, robots and message slots; the tests check
+it against the matrix form round by round. Its guards are the kernel's
+(:data:`~swarm_marl.core.comm.Z_FLOOR`, the weight frozen after a negative verdict).
 
-Message layout (S >= 3n + 2m + 1 floats; :func:`message_slices`)::
+Message layout (S >= 3n + 2m + 1 floats;
+:func:`swarm_marl.core.comm.consensus_message_slices`)::
 
     [ z_hi (n) | z_lo (n) | x_hi (m) | x_lo (m) | sigma (n) | flag (1) | unused ]
 
@@ -40,7 +42,7 @@ stops the robots; ``"plain"`` falls back to plain consensus (w frozen, as
 :class:`~baselines.consensus.DigraphConsensus` does) and keeps moving, but restarts it from
 x_i⁰: on a graph that is not strongly connected z_ii -> 0 for the robots outside the root
 components, and their corrected values swell as 1/z_ii during the 2(n̄-1) verification
-rounds (spec §7.4, "Why the test matters"), so the current value is useless (unlike
+rounds (theory §5.2.2, "Why the test matters"), so the current value is useless (unlike
 ``DigraphConsensus``, which continues from it). Plain consensus then converges to the
 γ-weighted average of the root components (a single root robot's own value if it hears
 nobody). That swelling can exceed ``message_bound``; it is reported like any overflow.
@@ -52,11 +54,11 @@ neighbours' values of round k. With the scenario's ``message_delay`` D > 0 it ho
 round k - D instead, and the default ``delay="ignore"`` runs the algorithm on them unchanged,
 which breaks it twice:
 
-* the verification (§7.4) is wrong: supports now spread one hop per D + 1 rounds, so at
+* the verification (theory §5.2.1) is wrong: supports now spread one hop per D + 1 rounds, so at
   round n̄-1 a support can still have zeros on a strongly connected graph; the robot raises
   its flag, the verdict reads "not strongly connected" and (``on_disconnected="stop"``) the
   robots freeze where they are;
-* the corrected consensus (§7.5) is no longer exact: ``z`` mixes values of different rounds,
+* the corrected consensus (theory §5.3) is no longer exact: ``z`` mixes values of different rounds,
   so z_ii no longer tends to the Perron vector of P and the correction w_i = 1/(n z_ii) is
   off; the robots still agree, on a biased value.
 
@@ -91,11 +93,20 @@ from typing import Any, ClassVar, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.consensus import METHODS, _inverse_weight, verification_rounds
+from swarm_marl.core.comm import (
+    CONSENSUS_METHODS,
+    ConsensusMessage,
+    ConsensusState,
+    consensus_message_size,
+    consensus_message_slices,
+    consensus_round,
+    consensus_start,
+    consensus_verdict,
+    verification_rounds,
+)
 from swarm_marl.core.saturation import velocity_to_action
-from swarm_marl.scenarios.rendezvous import consensus_message_size
 
-__all__ = ["NAME", "ConsensusRendezvous", "message_slices"]
+__all__ = ["NAME", "ConsensusRendezvous"]
 
 NAME = "consensus_rendezvous"
 ON_DISCONNECTED = ("stop", "plain")
@@ -103,17 +114,18 @@ MOVES = ("after_verdict", "always")
 DELAY_MODES = ("ignore", "hold")
 
 
-def message_slices(n: int, m: int) -> dict[str, slice]:
-    """Slices of the baseline's message: ``z_hi, z_lo, x_hi, x_lo, sigma, flag``."""
-    return {"z_hi": slice(0, n), "z_lo": slice(n, 2 * n), "x_hi": slice(2 * n, 2 * n + m),
-            "x_lo": slice(2 * n + m, 2 * n + 2 * m), "sigma": slice(2 * n + 2 * m, 3 * n + 2 * m),
-            "flag": slice(3 * n + 2 * m, 3 * n + 2 * m + 1)}
-
-
 def _split32(v: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     hi = v.astype(np.float32).astype(np.float64)
     lo = (v - hi).astype(np.float32).astype(np.float64)
     return hi, lo
+
+
+def _where(mask: NDArray[np.bool_], new: ConsensusState, old: ConsensusState) -> ConsensusState:
+    """Per robot (``mask`` of shape ``(B, N)``) the ``new`` state where True, else ``old``."""
+    def pick(a: NDArray, b: NDArray) -> NDArray:
+        return np.where(mask.reshape(mask.shape + (1,) * (np.ndim(a) - mask.ndim)), a, b)
+
+    return ConsensusState(*(pick(a, b) for a, b in zip(new, old, strict=True)))
 
 
 class ConsensusRendezvous:
@@ -123,7 +135,7 @@ class ConsensusRendezvous:
         env: a ``rendezvous`` :class:`~swarm_marl.envs.SwarmParallelEnv` (``obs_mode="flat"``)
             or the :class:`~swarm_marl.scenarios.rendezvous.Rendezvous` scenario itself (for
             :meth:`act_batch` on batched observations).
-        method: ``"corrected"`` (spec §7.5, exact), ``"plain"`` (converges to γᵀx⁰) or
+        method: ``"corrected"`` (theory §5.3, exact), ``"plain"`` (converges to γᵀx⁰) or
             ``"balancing"`` (running-estimate balancing, not exact), as in
             :data:`baselines.consensus.METHODS`.
         epsilon: ``"local"`` (eps_i = epsilon_fraction / d_i) or a common step size > 0
@@ -135,7 +147,7 @@ class ConsensusRendezvous:
             be strongly connected) or ``"always"`` (follow x_i from the first round).
         gain: proportional gain of the motion ``v = gain (x_i - position)``; ``None`` means
             ``1/dt`` (reach the estimate in one step when the speed limit allows).
-        n_bound: known upper bound n̄ >= n for the verification (§10.9); ``None`` uses n.
+        n_bound: known upper bound n̄ >= n for the verification (theory §10.9); ``None`` uses n.
         delay: ``"ignore"`` (default: run the synchronous algorithm on whatever arrives; not
             exact when the scenario's ``message_delay`` D > 0) or ``"hold"`` (update once
             every D + 1 rounds, when the messages of the previous update have arrived, and
@@ -150,6 +162,9 @@ class ConsensusRendezvous:
             ``stopped``, ``max_abs_message`` (largest value broadcast so far) and
             ``message_overflow`` (True if a value would have exceeded ``message_bound`` and
             been clipped by the env, which breaks exactness).
+        state: every robot's :class:`~swarm_marl.core.comm.ConsensusState` ``(B, N, ...)``
+            (None before the first call); ``z``, ``sigma``, ``flag``, ``w``, ``x`` and
+            ``round`` read its fields.
 
     Raises:
         ValueError: on a scenario that is not ``rendezvous``, a ``message_size`` smaller than
@@ -195,8 +210,8 @@ class ConsensusRendezvous:
         if p.message_bound < 1.0:
             raise ValueError(f"message_bound={p.message_bound:g} is too small for {NAME}: the "
                              "estimates z_i lie in [0, 1], so it needs message_bound >= 1")
-        if method not in METHODS:
-            raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
+        if method not in CONSENSUS_METHODS:
+            raise ValueError(f"method must be one of {list(CONSENSUS_METHODS)}, got {method!r}")
         self.method = method
         if isinstance(epsilon, str):
             if epsilon != "local":
@@ -241,7 +256,7 @@ class ConsensusRendezvous:
                        "gain": self.gain, "n_bound": self.n_bound, "delay": self.delay}
         self.verification_round = verification_rounds(self.n_bound)
         self.layout = scenario.layout
-        self.slices = message_slices(self.n, self.m)
+        self.slices = consensus_message_slices(self.n, self.m)
         self._act = scenario.action_slices()
         self._single = False
         self.reset()
@@ -249,69 +264,67 @@ class ConsensusRendezvous:
     # ---------------------------------------------------------------- state
     def reset(self) -> None:
         """Forget every robot's state (the next observation must be that of round 0)."""
-        self.z = None
+        #: every robot's :class:`~swarm_marl.core.comm.ConsensusState`, ``(B, N, ...)``
+        self.state: ConsensusState | None = None
         self.info: dict[str, Any] = {"round": 0, "verdict_round": self.verification_round,
                                      "verdict": None, "strongly_connected": None,
                                      "stopped": False, "max_abs_message": 0.0,
                                      "message_overflow": False}
         self._warned = False
 
+    # the state's fields, ``(B, N, ...)`` (None before the first call)
+    z = property(lambda self: None if self.state is None else self.state.z,
+                 doc="left-eigenvector estimates z_i, ``(B, N, N)``")
+    sigma = property(lambda self: None if self.state is None else self.state.sigma,
+                     doc="supports sigma_i, ``(B, N, N)`` bool")
+    flag = property(lambda self: None if self.state is None else self.state.flag,
+                    doc="verification flags, ``(B, N)`` bool")
+    w = property(lambda self: None if self.state is None else self.state.w,
+                 doc="corrected-method weights w_i, ``(B, N)``")
+    x = property(lambda self: None if self.state is None else self.state.x,
+                 doc="consensus values x_i, ``(B, N, m)``")
+    round = property(lambda self: None if self.state is None else self.state.round,
+                     doc="update rounds per robot, ``(B, N)`` (-1: never started)")
+
     def _allocate(self, b: int) -> None:
         n, m = self.n, self.m
-        self.z = np.zeros((b, n, n))
-        self.sigma = np.zeros((b, n, n), bool)
-        self.flag = np.zeros((b, n), bool)
-        self.w = np.zeros((b, n))
-        self.x = np.zeros((b, n, m))
-        self.x0 = np.zeros((b, n, m))
-        self.index = np.zeros((b, n), np.int64)
-        self.round = np.full((b, n), -1, np.int64)
-        self.has_verdict = np.zeros((b, n), bool)
-        self.verdicts = np.zeros((b, n), bool)
+        self.state = ConsensusState(
+            index=np.zeros((b, n), np.int64), round=np.full((b, n), -1, np.int64),
+            z=np.zeros((b, n, n)), sigma=np.zeros((b, n, n), bool), flag=np.zeros((b, n), bool),
+            w=np.zeros((b, n)), x0=np.zeros((b, n, m)), x=np.zeros((b, n, m)))
+
+    def _verdicts(self) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """``(decided, verdict)`` per robot (theory §5.2.1-§5.2.2)."""
+        return consensus_verdict(self.state, self.n_bound)
 
     def _init_robots(self, fresh: NDArray[np.bool_], f: Mapping[str, NDArray]) -> None:
         """Round 0 for the robots ``fresh``: z_i = sigma_i = e_i, w_i = 1/n, x_i = w_i x_i⁰."""
-        n = self.n
-        idx = np.argmax(f["robot_id"], axis=-1)
-        eye = np.eye(n)[idx]
-        x0 = f["own_value"].astype(np.float64)
-        w0 = np.full(idx.shape, 1.0 / n)
-        x = w0[..., None] * x0 if self.method == "corrected" else x0
-        sel = fresh[..., None]
-        self.index = np.where(fresh, idx, self.index)
-        self.z = np.where(sel, eye, self.z)
-        self.sigma = np.where(sel, eye > 0, self.sigma)
-        self.flag = np.where(fresh, False, self.flag)
-        self.w = np.where(fresh, w0, self.w)
-        self.x0 = np.where(sel, x0, self.x0)
-        self.x = np.where(sel, x, self.x)
-        self.round = np.where(fresh, 0, self.round)
-        self.has_verdict = np.where(fresh, False, self.has_verdict)
-        self.verdicts = np.where(fresh, False, self.verdicts)
-        self._end_of_round_checks(fresh)
+        start = consensus_start(f["own_value"].astype(np.float64), n=self.n,
+                                index=np.argmax(f["robot_id"], axis=-1), method=self.method,
+                                n_bound=self.n_bound)
+        self.state = _where(fresh, start, self.state)
+        self._restart_if_disconnected(fresh)
 
-    def _end_of_round_checks(self, rows: NDArray[np.bool_]) -> None:
-        """Local support check at round n̄-1; verdict at 2(n̄-1) (spec §7.4)."""
-        check = rows & (self.round == self.n_bound - 1)
-        self.flag = self.flag | (check & ~self.sigma.all(axis=-1))
-        final = rows & (self.round == self.verification_round)
-        self.verdicts = np.where(final, ~self.flag, self.verdicts)
-        self.has_verdict = self.has_verdict | final
+    def _restart_if_disconnected(self, rows: NDArray[np.bool_]) -> None:
+        """``on_disconnected="plain"``: restart x_i = x_i⁰ at a negative verdict."""
         if self.method == "corrected" and self.on_disconnected == "plain":
-            restart = final & self.flag
-            self.x = np.where(restart[..., None], self.x0, self.x)
+            s = self.state
+            restart = rows & (s.round == self.verification_round) & s.flag
+            self.state = s._replace(x=np.where(restart[..., None], s.x0, s.x))
 
     # ---------------------------------------------------------------- one round
     def _update(self, rows: NDArray[np.bool_], f: Mapping[str, NDArray]) -> None:
-        """One synchronous round for the robots ``rows`` from their inbox (spec §7.3-§7.5)."""
+        """One synchronous round for the robots ``rows`` from their inbox (theory §5.2-§5.3):
+        the consensus kernel on each robot's decoded message slots."""
         sl = self.slices
         mask = f["message_mask"] > 0.5
         a = np.where(mask, f["message_weights"].astype(np.float64), 0.0)
         msg = f["messages"]
-        zj = msg[..., sl["z_hi"]].astype(np.float64) + msg[..., sl["z_lo"]]
-        xj = msg[..., sl["x_hi"]].astype(np.float64) + msg[..., sl["x_lo"]]
-        sj = (msg[..., sl["sigma"]] > 0.5) & mask[..., None]
-        fj = (msg[..., sl["flag"]][..., 0] > 0.5) & mask
+        inbox = ConsensusMessage(
+            z=msg[..., sl["z_hi"]].astype(np.float64) + msg[..., sl["z_lo"]],
+            x=msg[..., sl["x_hi"]].astype(np.float64) + msg[..., sl["x_lo"]],
+            sigma=msg[..., sl["sigma"]] > 0.5,
+            flag=msg[..., sl["flag"]][..., 0] > 0.5)
         d = a.sum(axis=-1)
         if self.epsilon == "local":
             eps = np.where(d > 0, self.epsilon_fraction / np.where(d > 0, d, 1.0), 0.0)
@@ -321,33 +334,16 @@ class ConsensusRendezvous:
             if bad.any():
                 raise ValueError(f"epsilon={self.epsilon:g} violates epsilon < 1/d_i at a robot "
                                  f"with in-degree d_i = {d[bad].max():.6g} (needs epsilon < "
-                                 f"{1.0 / d[bad].max():.6g}, spec §7.6)")
-        pa = eps[..., None] * a
-        pii = 1.0 - eps * d
-        z_new = pii[..., None] * self.z + np.einsum("bnk,bnkj->bnj", pa, zj)
-        px = pii[..., None] * self.x + np.einsum("bnk,bnkm->bnm", pa, xj)
-        in_verif = self.round < self.verification_round
-        sigma_new = np.where(in_verif[..., None], self.sigma | sj.any(axis=-2), self.sigma)
-        flag_new = np.where(in_verif, self.flag | fj.any(axis=-1), self.flag)
-        if self.method == "plain":
-            w_new, x_new = self.w, px
-        elif self.method == "balancing":
-            g = np.take_along_axis(self.z, self.index[..., None], axis=-1)
-            w_new, x_new = self.w, self.x + g * (px - self.x)
-        else:
-            allowed = in_verif | (self.has_verdict & self.verdicts)
-            zii = np.take_along_axis(z_new, self.index[..., None], axis=-1)[..., 0]
-            w_new = _inverse_weight(zii, self.n, self.w, allowed)
-            x_new = px + (w_new - self.w)[..., None] * self.x0
-        frozen = self.has_verdict & ~self.verdicts & (self.on_disconnected == "stop")
-        live = rows & ~frozen
-        self.z = np.where(live[..., None], z_new, self.z)
-        self.x = np.where(live[..., None], x_new, self.x)
-        self.w = np.where(live, w_new, self.w)
-        self.sigma = np.where(live[..., None], sigma_new, self.sigma)
-        self.flag = np.where(live, flag_new, self.flag)
-        self.round = np.where(rows, self.round + 1, self.round)
-        self._end_of_round_checks(rows)
+                                 f"{1.0 / d[bad].max():.6g}, theory §5.1.3)")
+        old = self.state
+        new = consensus_round(old, a, inbox, eps, method=self.method, n_bound=self.n_bound,
+                              per_receiver=True)
+        decided, verdict = self._verdicts()
+        frozen = decided & ~verdict & (self.on_disconnected == "stop")
+        # frozen robots keep their estimates; every robot of ``rows`` counts the round
+        self.state = _where(rows & ~frozen, new, old)._replace(
+            round=np.where(rows, new.round, old.round))
+        self._restart_if_disconnected(rows)
 
     # ---------------------------------------------------------------- policy API
     def act_batch(self, obs: NDArray, present: NDArray[np.bool_] | None = None) -> NDArray[np.float32]:
@@ -369,7 +365,7 @@ class ConsensusRendezvous:
         present = np.ones((b, self.n), bool) if present is None else np.asarray(present, bool)
         f = self.layout.unflatten(obs)
         t = np.rint(f["round"][..., 0]).astype(np.int64)
-        if self.z is None or self.z.shape[0] != b:
+        if self.state is None or self.state.z.shape[0] != b:
             if np.any(t[present] != 0):
                 raise RuntimeError(f"{NAME} must see every episode from round 0 (got rounds "
                                    f"{sorted(set(t[present].tolist()))[:5]}); call reset()")
@@ -413,8 +409,8 @@ class ConsensusRendezvous:
         msg[..., sl["sigma"]] = self.sigma
         msg[..., sl["flag"]] = self.flag[..., None]
         out[..., act["message"]] = msg
-        positive = self.has_verdict & self.verdicts
-        negative = self.has_verdict & ~self.verdicts
+        decided, positive = self._verdicts()
+        negative = decided & ~positive
         moving = positive | (negative & (self.on_disconnected == "plain"))
         if self.move == "always":
             moving = moving | ~negative
@@ -429,10 +425,9 @@ class ConsensusRendezvous:
     def _refresh_info(self) -> None:
         info = self.info
         info["round"] = int(self.round.max())
-        info["stopped"] = bool(np.any(self.has_verdict & ~self.verdicts)
-                               and self.on_disconnected == "stop")
-        if self.has_verdict.all():
-            v = self.verdicts
+        decided, v = self._verdicts()
+        info["stopped"] = bool(np.any(decided & ~v) and self.on_disconnected == "stop")
+        if decided.all():
             info["verdict"] = v[0].copy() if self._single else v.copy()
             common = [bool(r[0]) if (r.all() or not r.any()) else None for r in v]
             info["strongly_connected"] = common[0] if self._single else common
@@ -477,21 +472,24 @@ class ConsensusRendezvous:
 
         Shape ``(N,)`` when driven by :meth:`act`, ``(B, N)`` by :meth:`act_batch`.
         """
-        if self.z is None or not self.has_verdict.all():
+        if self.state is None:
             return None
-        return self.verdicts[0].copy() if self._single else self.verdicts.copy()
+        decided, v = self._verdicts()
+        if not decided.all():
+            return None
+        return v[0].copy() if self._single else v
 
     @property
     def estimates(self) -> NDArray[np.float64] | None:
         """Consensus values x_i, ``(N, m)`` (``act``) or ``(B, N, m)`` (``act_batch``)."""
-        if self.z is None:
+        if self.state is None:
             return None
         return self.x[0].copy() if self._single else self.x.copy()
 
     @property
     def gamma_hat(self) -> NDArray[np.float64] | None:
         """Own components z_ii, robot i's estimate of gamma_i (Perron vector of P)."""
-        if self.z is None:
+        if self.state is None:
             return None
-        g = np.take_along_axis(self.z, self.index[..., None], axis=-1)[..., 0]
+        g = np.take_along_axis(self.z, self.state.index[..., None], axis=-1)[..., 0]
         return g[0].copy() if self._single else g

@@ -1,4 +1,8 @@
-"""Tests of swarm_marl.core.comm: link models, Laplacian, Perron matrix, references."""
+"""Tests of swarm_marl.core.comm: link models, packet loss, step sizes, references.
+
+The consensus kernel (``consensus_start`` / ``consensus_round``) is tested against a
+plain-loop reference in ``tests/test_consensus.py``.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +14,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from swarm_marl.core import comm
+from swarm_marl.core.graphs import laplacian
+from tests.strategies import digraphs
 
 FAST = settings(max_examples=60, deadline=None)
 
@@ -24,17 +30,6 @@ def positions_and_ranges(draw, batch: bool = False):
     pos = draw(arrays(np.float64, lead + (n, d), elements=coords))
     ranges = draw(arrays(np.float64, lead + (n,), elements=st.floats(0.01, 20)))
     return pos, ranges
-
-
-@st.composite
-def adjacencies(draw, max_n: int = 8):
-    """Random weighted digraphs, any connectivity, weights in [0.1, 1]."""
-    n = draw(st.integers(1, max_n))
-    support = draw(arrays(np.bool_, (n, n)))
-    weights = draw(arrays(np.float64, (n, n), elements=st.floats(0.1, 1.0)))
-    A = np.where(support, weights, 0.0)
-    np.fill_diagonal(A, 0.0)
-    return A
 
 
 def _to_networkx(A: np.ndarray) -> nx.DiGraph:
@@ -126,15 +121,34 @@ def test_rssi_monotone_in_distance_without_shadowing():
     assert np.all(np.isneginf(np.diagonal(power)))
 
 
-def test_path_loss_without_shadowing_is_range_graph_of_nominal_range():
+@pytest.mark.parametrize("d0", [1.0, comm.NEAR_FIELD_DISTANCE])
+def test_path_loss_without_shadowing_is_range_graph_of_nominal_range(d0):
     pos = np.random.default_rng(0).uniform(0, 80, size=(30, 2))
-    tx = np.random.default_rng(1).uniform(-5, 5, size=30)
-    ranges = comm.nominal_range(tx)
+    ranges = np.random.default_rng(1).uniform(15, 45, size=30)
+    tx = comm.tx_power_for_range(ranges, reference_distance=d0)
+    # the mean RSSI at distance R_j is exactly the sensitivity
+    at_range = tx - 40.0 - 30.0 * np.log10(ranges / d0)
+    np.testing.assert_allclose(at_range, -85.0, atol=1e-12)
     dist = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
     assert np.all(np.abs(dist - ranges[None]) > 1e-6)
-    A = comm.path_loss_adjacency(pos, None, tx_power_dbm=tx, shadowing_std_db=0.0)
+    A = comm.path_loss_adjacency(pos, None, tx_power_dbm=tx, shadowing_std_db=0.0,
+                                 reference_distance=d0)
     np.testing.assert_array_equal(A, comm.range_adjacency(pos, ranges))
     assert np.any(A != A.T)  # heterogeneous transmit powers give one-way links
+    with pytest.raises(ValueError, match="ranges"):
+        comm.tx_power_for_range([1.0, 0.0])
+
+
+def test_given_shadowing_equals_drawn_shadowing():
+    pos = np.random.default_rng(2).uniform(0, 40, size=(3, 12, 2))
+    drawn = comm.path_loss_adjacency(pos, np.random.default_rng(9), shadowing_std_db=5.0)
+    x = np.random.default_rng(9).normal(0.0, 5.0, size=(3, 12, 12))
+    given_ = comm.path_loss_adjacency(pos, None, shadowing=x)
+    np.testing.assert_array_equal(given_, drawn)
+    np.testing.assert_array_equal(comm.rssi(pos, None, shadowing=x),
+                                  comm.rssi(pos, np.random.default_rng(9), shadowing_std_db=5.0))
+    with pytest.raises(ValueError, match="shadowing"):
+        comm.rssi(pos, None, shadowing=np.zeros((12, 11)))
 
 
 def test_shadowing_is_per_directed_link():
@@ -187,32 +201,36 @@ def test_packet_loss_extremes_and_reproducibility():
         comm.drop_packets(A, 0, 0.5)
 
 
-# --------------------------------------------------------------------------- Laplacian, Perron
+def test_packet_loss_from_given_uniforms():
+    A = np.stack([comm.ring_with_chords(6, np.random.default_rng(s), chord_prob=0.5)
+                  for s in range(4)])
+    u = comm.link_uniforms(np.arange(4, dtype=np.uint64), np.full(4, 7), 6)
+    kept = comm.drop_packets(A, None, 0.3, uniforms=u)
+    np.testing.assert_array_equal(kept, np.where(u >= 0.3, A, 0.0))
+    np.testing.assert_array_equal(comm.drop_packets(A, None, 0.0, uniforms=u), A)
+    assert not comm.drop_packets(A, None, 1.0, uniforms=u).any()
+    # a generator's draws given as uniforms drop the same links as the generator itself
+    draws = np.random.default_rng(5).random(A.shape)
+    np.testing.assert_array_equal(comm.drop_packets(A, None, 0.5, uniforms=draws),
+                                  comm.drop_packets(A, np.random.default_rng(5), 0.5))
+    with pytest.raises(ValueError, match="uniforms"):
+        comm.drop_packets(A, None, 0.3, uniforms=u[0])
+
+
+# --------------------------------------------------------------------------- step size
 
 
 @FAST
-@given(adjacencies())
-def test_laplacian_rows_sum_to_zero_and_match_loop(A):
-    L = comm.laplacian(A)
-    np.testing.assert_allclose(L.sum(axis=1), 0.0, atol=1e-12)
-    n = A.shape[0]
-    for i in range(n):
-        for j in range(n):
-            expected = sum(A[i]) if i == j else -A[i, j]
-            assert L[i, j] == pytest.approx(expected, abs=1e-12)
-    np.testing.assert_allclose(comm.in_degree(A), A.sum(axis=1))
-    assert comm.max_in_degree(A) == pytest.approx(A.sum(axis=1).max())
-
-
-@FAST
-@given(adjacencies(), st.floats(0.01, 0.999))
-def test_perron_matrix_row_stochastic_nonnegative(A, fraction):
-    d_max = A.sum(axis=1).max()
-    eps = fraction / d_max if d_max > 0 else fraction
-    for P in (comm.perron_matrix(A, eps), comm.perron_matrix(A)):
+@given(digraphs(), st.floats(0.01, 0.999))
+def test_resolve_epsilon_gives_a_row_stochastic_nonnegative_perron_matrix(A, fraction):
+    d = A.sum(axis=1)
+    eps = fraction / d.max() if d.max() > 0 else fraction
+    for e in (comm.resolve_epsilon(A, eps), comm.resolve_epsilon(A)):
+        P = np.eye(A.shape[0]) - e * laplacian(A)
         np.testing.assert_allclose(P.sum(axis=1), 1.0, atol=1e-12)
         assert np.all(P >= 0)
         assert np.all(np.diagonal(P) > 0)
+    assert comm.resolve_epsilon(A, eps) == eps
 
 
 def test_default_epsilon_and_empty_graph():
@@ -220,19 +238,20 @@ def test_default_epsilon_and_empty_graph():
     assert comm.default_epsilon(A) == pytest.approx(0.9 / A.sum(axis=1).max())
     empty = np.zeros((4, 4))
     assert comm.default_epsilon(empty) == comm.EMPTY_GRAPH_EPSILON
-    np.testing.assert_array_equal(comm.perron_matrix(empty), np.eye(4))
-    np.testing.assert_array_equal(comm.perron_matrix(empty, 7.0), np.eye(4))
+    assert comm.resolve_epsilon(empty) == comm.EMPTY_GRAPH_EPSILON
+    assert comm.resolve_epsilon(empty, 7.0) == 7.0  # any epsilon > 0: P = I
     stack = np.stack([A, 2 * A])
     np.testing.assert_allclose(comm.default_epsilon(stack), [0.9, 0.45] / A.sum(1).max())
-    np.testing.assert_allclose(comm.perron_matrix(stack)[1], comm.perron_matrix(2 * A))
+    np.testing.assert_allclose(comm.resolve_epsilon(stack), comm.default_epsilon(stack))
+    np.testing.assert_allclose(comm.resolve_epsilon(stack, [0.1, 0.05]), [0.1, 0.05])
 
 
 @pytest.mark.parametrize("factor", [1.0, 1.5, 0.0, -0.1, np.nan])
-def test_perron_matrix_rejects_epsilon_outside_open_interval(factor):
+def test_resolve_epsilon_rejects_epsilon_outside_open_interval(factor):
     A = comm.ring_with_chords(6, np.random.default_rng(1))
     eps = factor / A.sum(axis=1).max()
     with pytest.raises(ValueError, match=r"epsilon must satisfy 0 < epsilon < 1/d_max"):
-        comm.perron_matrix(A, eps)
+        comm.resolve_epsilon(A, eps)
 
 
 @pytest.mark.parametrize(
@@ -246,7 +265,8 @@ def test_perron_matrix_rejects_epsilon_outside_open_interval(factor):
     ],
 )
 def test_invalid_adjacency_rejected(bad, match):
-    for fn in (comm.laplacian, comm.in_degree, comm.perron_matrix, comm.is_strongly_connected):
+    for fn in (comm.default_epsilon, comm.resolve_epsilon, comm.is_strongly_connected,
+               lambda A: comm.drop_packets(A, np.random.default_rng(0), 0.1)):
         with pytest.raises(ValueError, match=rf"A must .*{match}|A .*{match}"):
             fn(bad)
 
@@ -255,7 +275,7 @@ def test_invalid_adjacency_rejected(bad, match):
 
 
 @FAST
-@given(adjacencies())
+@given(digraphs())
 def test_is_strongly_connected_matches_networkx(A):
     assert comm.is_strongly_connected(A) == nx.is_strongly_connected(_to_networkx(A))
 
@@ -268,6 +288,25 @@ def test_is_strongly_connected_batched_and_ring():
     out = comm.is_strongly_connected(np.stack([A, B]))
     np.testing.assert_array_equal(out, [True, False])
     assert comm.is_strongly_connected(np.zeros((1, 1)))
+    assert isinstance(comm.is_strongly_connected(A), bool)
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 17, comm.STRONG_CLOSURE_MAX_N, 90])
+def test_is_strongly_connected_squaring_and_scipy_paths_match_networkx(n):
+    """Both paths (boolean squaring up to STRONG_CLOSURE_MAX_N robots, one block-diagonal
+    scipy call above) on a batch of sparse random digraphs, some of them strongly connected."""
+    rng = np.random.default_rng(n)
+    p = min(1.0, 1.3 * np.log(max(n, 2)) / max(n - 1, 1))  # near the connectivity threshold
+    A = (rng.random((12, n, n)) < p).astype(float)
+    A[:, np.arange(n), np.arange(n)] = 0
+    A[0] = comm.ring_with_chords(n, rng)  # one strongly connected graph for sure
+    truth = [nx.is_strongly_connected(_to_networkx(a)) for a in A]
+    out = comm.is_strongly_connected(A)
+    np.testing.assert_array_equal(out, truth)
+    assert out.shape == (12,) and out[0]
+    assert n < 5 or not out.all()  # both answers occur
+    np.testing.assert_array_equal(comm.is_strongly_connected(A.reshape(3, 4, n, n)),
+                                  np.reshape(truth, (3, 4)))
 
 
 @pytest.mark.parametrize("n", [2, 6, 20])
@@ -276,8 +315,8 @@ def test_left_perron_vector(n):
     gamma = comm.left_perron_vector(A)
     assert gamma.sum() == pytest.approx(1.0)
     assert np.all(gamma > 0)
-    np.testing.assert_allclose(gamma @ comm.laplacian(A), 0.0, atol=1e-12)
-    P = comm.perron_matrix(A)
+    np.testing.assert_allclose(gamma @ laplacian(A), 0.0, atol=1e-12)
+    P = np.eye(n) - comm.resolve_epsilon(A) * laplacian(A)
     np.testing.assert_allclose(comm.left_perron_vector(P, kind="perron"), gamma, atol=1e-12)
     with pytest.raises(ValueError, match="kind"):
         comm.left_perron_vector(A, kind="laplacian")

@@ -1,4 +1,4 @@
-"""Known-answer tests of baselines.consensus (spec §7.3-§7.5, §8 row S6, §9 items 11-13)."""
+"""Known-answer tests of baselines.consensus (docs/theory.md §5.2-§5.3, §8 row S6, §9 items 11-13)."""
 
 from __future__ import annotations
 
@@ -7,38 +7,24 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from hypothesis.extra.numpy import arrays
 
 from baselines import consensus
 from swarm_marl.core import comm
+from tests.strategies import digraphs, sc_digraphs
 
 FAST = settings(max_examples=40, deadline=None)
-K_S6 = 2000  # spec §8 row S6
+K_S6 = 2000  # theory §8 row S6
 
 
 # --------------------------------------------------------------------------- graphs
 
 
-@st.composite
-def digraphs(draw, max_n: int = 8):
-    """Random weighted digraphs of any connectivity, a_ij in [0.1, 1] (spec §8 S6 weights)."""
-    n = draw(st.integers(1, max_n))
-    support = draw(arrays(np.bool_, (n, n)))
-    weights = draw(arrays(np.float64, (n, n), elements=st.floats(0.1, 1.0)))
-    A = np.where(support, weights, 0.0)
-    np.fill_diagonal(A, 0.0)
-    return A
-
-
-@st.composite
-def sc_digraphs(draw, max_n: int = 8):
-    """Directed ring plus hypothesis-chosen chords: always strongly connected."""
-    A = draw(digraphs(max_n))
-    n = A.shape[0]
-    idx = np.arange(n)
-    if n > 1:
-        A[idx, (idx - 1) % n] = draw(arrays(np.float64, (n,), elements=st.floats(0.1, 1.0)))
-    return A
+def _perron(A: np.ndarray, eps: float | np.ndarray | None = None) -> np.ndarray:
+    """``P = I - diag(eps) L`` written out (eps: common, per robot, or 0.9 / d_max)."""
+    d = A.sum(axis=-1)
+    if eps is None:
+        eps = 0.9 / d.max() if d.max() > 0 else 0.5
+    return np.eye(A.shape[-1]) - np.broadcast_to(eps, d.shape)[:, None] * (np.diag(d) - A)
 
 
 def _s6_graph(n: int, seed: int) -> np.ndarray:
@@ -46,7 +32,7 @@ def _s6_graph(n: int, seed: int) -> np.ndarray:
 
 
 def _non_sc_variants(A: np.ndarray) -> dict[str, np.ndarray]:
-    """The non-strongly-connected cases of spec §7.4, built from an SC graph."""
+    """The non-strongly-connected cases of theory §5.2.1-§5.2.2, built from an SC graph."""
     n = A.shape[0]
     deaf = A.copy()
     deaf[0, :] = 0.0  # robot 0 hears nobody
@@ -77,13 +63,13 @@ def _assert_verdict_is_truth(A: np.ndarray, **kwargs) -> None:
         assert np.all(verdicts == truth), (form, verdicts, truth)
 
 
-# --------------------------------------------------------------------------- §7.3 estimation
+# --------------------------------------------------------------------------- theory §5.2 estimation
 
 
 @FAST
 @given(digraphs(), st.floats(0.05, 0.99))
 def test_z_rows_sum_to_one_and_diagonal_positive_every_round(A, fraction):
-    """§9 item 11, first half: sum_j z_ij[k] = 1, z_ij >= 0, z_ii[k] > 0 for all k."""
+    """Theory §9 item 11, first half: sum_j z_ij[k] = 1, z_ij >= 0, z_ii[k] > 0 for all k."""
     d_max = A.sum(axis=1).max()
     eps = fraction / d_max if d_max > 0 else fraction
     est = consensus.DigraphConsensus(epsilon=eps).init(np.zeros(A.shape[0]))
@@ -98,7 +84,7 @@ def test_z_rows_sum_to_one_and_diagonal_positive_every_round(A, fraction):
 @pytest.mark.parametrize("n", [6, 20])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_s6_estimates_converge_to_left_eigenvector(n, seed):
-    """§9 item 11: ||z_i[K] - gamma|| < 1e-9 (gamma from eig of L^T), S6 graphs, K = 2000."""
+    """Theory §9 item 11: ||z_i[K] - gamma|| < 1e-9 (gamma from eig of L^T), S6 graphs, K = 2000."""
     A = _s6_graph(n, seed)
     gamma = comm.left_perron_vector(A)
     Z = consensus.estimate_left_eigenvector(A, K_S6)
@@ -117,13 +103,13 @@ def test_estimate_zero_rounds_is_identity_and_batched_matches_loop():
                                    atol=1e-15)
 
 
-# --------------------------------------------------------------------------- §7.4 verification
+# ------------------------------------------------------------------------- theory §5.2.1-§5.2.2 verification
 
 
 @settings(max_examples=80, deadline=None)
 @given(digraphs())
 def test_verdict_equals_strong_connectivity_random(A):
-    """§9 item 12: verdict_i == is_strongly_connected(G) for every robot, both forms."""
+    """Theory §9 item 12: verdict_i == is_strongly_connected(G) for every robot, both forms."""
     _assert_verdict_is_truth(A)
 
 
@@ -150,7 +136,7 @@ def test_verdict_on_s6_graph_and_non_sc_variants(n):
 
 @pytest.mark.parametrize("n_bound", [7, 12])
 def test_verdict_with_upper_bound_on_n(n_bound):
-    """§10.9: any known bound n_bar >= n gives the same verdict at 2(n_bar - 1)."""
+    """Theory §10.9: any known bound n_bar >= n gives the same verdict at 2(n_bar - 1)."""
     A = _s6_graph(6, seed=3)
     _assert_verdict_is_truth(A, n_bound=n_bound)
     for B in _non_sc_variants(A).values():
@@ -164,9 +150,9 @@ def test_verdict_with_upper_bound_on_n(n_bound):
 @FAST
 @given(digraphs())
 def test_support_equals_positive_entries_of_z(A):
-    """§9 item 12: sigma_i[k] == (z_i[k] > 0) while no underflow (weights >= 0.1, n <= 8)."""
+    """Theory §9 item 12: sigma_i[k] == (z_i[k] > 0) while no underflow (weights >= 0.1, n <= 8)."""
     hist = consensus.strong_connectivity_history(A)
-    P = comm.perron_matrix(A)
+    P = _perron(A)
     Z = np.eye(A.shape[0])
     for k in range(hist.sigma.shape[0]):
         np.testing.assert_array_equal(hist.sigma[k], Z > 0)
@@ -176,7 +162,7 @@ def test_support_equals_positive_entries_of_z(A):
 @FAST
 @given(digraphs())
 def test_early_exit_round_and_local_answer(A):
-    """§7.4 early exit: support final after in-eccentricity + 1 rounds; all ones iff all reach i."""
+    """Theory §5.2.1 early exit: support final after in-eccentricity + 1 rounds; all ones iff all reach i."""
     n = A.shape[0]
     hist = consensus.strong_connectivity_history(A)
     G = nx.DiGraph()
@@ -190,13 +176,13 @@ def test_early_exit_round_and_local_answer(A):
         np.testing.assert_array_equal(hist.sigma[-1][i], np.isin(np.arange(n), list(dist_to_i)))
 
 
-# --------------------------------------------------------------------------- §7.5 consensus
+# --------------------------------------------------------------------------- theory §5.3 consensus
 
 
 @pytest.mark.parametrize("n", [6, 20])
 @pytest.mark.parametrize("seed", [0, 1])
 def test_s6_corrected_exact_plain_gamma_weighted(n, seed):
-    """§9 item 13: corrected -> mean(x0) < 1e-9; plain -> gamma^T x0 < 1e-9 and != mean."""
+    """Theory §9 item 13: corrected -> mean(x0) < 1e-9; plain -> gamma^T x0 < 1e-9 and != mean."""
     rng = np.random.default_rng(100 + seed)
     A = _s6_graph(n, seed)
     x0 = rng.uniform(0, 10, size=n)
@@ -211,7 +197,7 @@ def test_s6_corrected_exact_plain_gamma_weighted(n, seed):
 
 @pytest.mark.parametrize("n", [6, 20])
 def test_balancing_running_estimate_not_exact_exact_gamma_preserves_sum(n):
-    """§7.5 related variant: running gamma_hat is NOT exact; exact gamma preserves the sum."""
+    """Theory §5.3 balancing variant: running gamma_hat is NOT exact; exact gamma preserves the sum."""
     rng = np.random.default_rng(7)
     A = _s6_graph(n, seed=4)
     x0 = rng.uniform(0, 10, size=n)
@@ -250,7 +236,7 @@ def test_corrected_on_sparse_ring_needs_larger_p_ii():
 @FAST
 @given(sc_digraphs(), st.integers(0, 60))
 def test_corrected_invariant_gamma_weighted_sum(A, rounds):
-    """Proof of §7.5: gamma^T x[k] = sum_i gamma_i w_i[k] x_i0 for every k."""
+    """Proof of theory §5.3: gamma^T x[k] = sum_i gamma_i w_i[k] x_i0 for every k."""
     n = A.shape[0]
     x0 = np.linspace(-3.0, 5.0, n)
     gamma = comm.left_perron_vector(A)
@@ -276,6 +262,177 @@ def test_vector_values_and_batched_consensus_match_per_graph():
             single = consensus.average_consensus(graphs[b], pos[b, :, 0], 80, method=method)
             np.testing.assert_allclose(batched[b], single, atol=1e-13)
     np.testing.assert_array_equal(consensus.verify_strong_connectivity(graphs), True)
+
+
+# --------------------------------------------------------------------------- the one kernel
+
+
+def _reference_rounds(A, x0, rounds, eps, method, n_bound, gamma=None):
+    """Slow plain-loop reference of docs/theory.md §5.2-§5.3: robot by robot, in-neighbour by
+    in-neighbour, one scalar at a time. Returns the state after every round 0..rounds."""
+    n, m = len(A), len(x0[0])
+    last = 2 * (n_bound - 1)
+    z = [[1.0 if c == i else 0.0 for c in range(n)] for i in range(n)]
+    sigma = [[c == i for c in range(n)] for i in range(n)]
+    flag = [False] * n
+    w = [1.0 / n] * n
+    x = [[x0[i][c] / n if method == "corrected" else x0[i][c] for c in range(m)]
+         for i in range(n)]
+    verdict = [None] * n
+
+    def end_of_round(k):
+        for i in range(n):
+            if k == n_bound - 1 and not all(sigma[i]):
+                flag[i] = True
+            if k == last:
+                verdict[i] = not flag[i]
+
+    def snapshot():
+        return {"z": np.array(z), "sigma": np.array(sigma), "flag": np.array(flag),
+                "w": np.array(w), "x": np.array(x)}
+
+    end_of_round(0)
+    history = [snapshot()]
+    for k in range(rounds):
+        z_new, x_new, sigma_new, flag_new, w_new = [], [], [], [], []
+        for i in range(n):
+            inn = [j for j in range(n) if A[i][j] > 0]
+            p_ii = 1.0 - eps[i] * sum(A[i][j] for j in inn)
+            zi = []
+            for c in range(n):
+                s = p_ii * z[i][c]
+                for j in inn:
+                    s += eps[i] * A[i][j] * z[j][c]
+                zi.append(s)
+            px = []
+            for c in range(m):
+                s = p_ii * x[i][c]
+                for j in inn:
+                    s += eps[i] * A[i][j] * x[j][c]
+                px.append(s)
+            sig, fl = list(sigma[i]), flag[i]
+            if k < last:
+                for j in inn:
+                    sig = [a or b for a, b in zip(sig, sigma[j], strict=True)]
+                    fl = fl or flag[j]
+            wi = w[i]
+            if method == "plain":
+                xi = px
+            elif method == "balancing":
+                g = z[i][i] if gamma is None else gamma[i]
+                xi = [x[i][c] + g * (px[c] - x[i][c]) for c in range(m)]
+            else:
+                if (k < last or verdict[i] is True) and zi[i] > 1e-150:
+                    wi = 1.0 / (n * zi[i])
+                xi = [px[c] + (wi - w[i]) * x0[i][c] for c in range(m)]
+            z_new.append(zi)
+            x_new.append(xi)
+            sigma_new.append(sig)
+            flag_new.append(fl)
+            w_new.append(wi)
+        z, x, sigma, flag, w = z_new, x_new, sigma_new, flag_new, w_new
+        end_of_round(k + 1)
+        history.append(snapshot())
+    return history
+
+
+def _assert_state_matches(state, ref, x0):
+    np.testing.assert_allclose(state.z, ref["z"], rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(state.sigma, ref["sigma"])
+    np.testing.assert_array_equal(state.flag, ref["flag"])
+    np.testing.assert_allclose(state.w, ref["w"], rtol=1e-10)
+    # the corrected x swells as w x0 while z_ii is small: rounding scales with that
+    scale = max(1.0, np.abs(ref["x"]).max(), ref["w"].max() * np.abs(x0).max())
+    np.testing.assert_allclose(state.x, ref["x"], rtol=0, atol=1e-11 * scale)
+
+
+@settings(max_examples=60, deadline=None)
+@given(digraphs(), st.integers(0, 25), st.sampled_from(comm.CONSENSUS_METHODS),
+       st.integers(1, 2), st.booleans(), st.integers(0, 2), st.floats(0.1, 0.9),
+       st.booleans(), st.integers(0, 2**32 - 1))
+def test_kernel_equals_plain_loop_reference(A, rounds, method, m, local, extra, frac,
+                                            exact_gamma, seed):
+    """comm.consensus_round, with the shared inbox of the matrix form and with per-receiver
+    slots (as the policy gets them, shuffled, with empty slots full of garbage), equals the
+    plain-loop reference round by round: z, sigma, flag, w and x."""
+    n = A.shape[0]
+    rng = np.random.default_rng(seed)
+    d = A.sum(axis=1)
+    if local:  # node-local eps_i = frac / d_i
+        eps = np.where(d > 0, frac / np.where(d > 0, d, 1.0), 0.0)
+    else:  # common eps = frac / d_max
+        eps = np.full(n, frac / d.max() if d.max() > 0 else frac)
+    n_bound = n + extra
+    x0 = rng.uniform(-5, 5, size=(n, m))
+    gamma = rng.uniform(0.05, 1.0, size=n) if method == "balancing" and exact_gamma else None
+    history = _reference_rounds(A.tolist(), x0.tolist(), rounds, eps.tolist(), method,
+                                n_bound, None if gamma is None else gamma.tolist())
+    kw = {"method": method, "n_bound": n_bound, "gamma": gamma}
+    shared = comm.consensus_start(x0, method=method, n_bound=n_bound)
+    slots = shared
+    k_slots = n + 1
+    for k in range(rounds + 1):
+        _assert_state_matches(shared, history[k], x0)
+        _assert_state_matches(slots, history[k], x0)
+        if k == rounds:
+            break
+        shared = comm.consensus_round(shared, A, comm.consensus_message(shared), eps, **kw)
+        # per-receiver inbox: the in-neighbours' messages in a random slot order
+        weights = np.zeros((n, k_slots))
+        inbox = comm.ConsensusMessage(rng.uniform(-9, 9, (n, k_slots, n)),
+                                      rng.uniform(-9, 9, (n, k_slots, m)),
+                                      np.ones((n, k_slots, n), bool), np.ones((n, k_slots), bool))
+        for i in range(n):
+            senders = np.flatnonzero(A[i] > 0)
+            where = rng.permutation(k_slots)[:len(senders)]
+            weights[i, where] = A[i, senders]
+            for field, value in zip(inbox, comm.consensus_message(slots), strict=True):
+                field[i, where] = value[senders]
+        slots = comm.consensus_round(slots, weights, inbox, eps, per_receiver=True, **kw)
+    decided, verdict = comm.consensus_verdict(shared, n_bound)
+    last = history[-1]
+    assert decided.all() == (rounds >= 2 * (n_bound - 1))
+    if decided.all():
+        np.testing.assert_array_equal(verdict, ~last["flag"])
+
+
+def test_kernel_is_batched_over_swarms_and_one_robot_at_a_time():
+    """A batch of swarms in one call equals one call per swarm, and one robot held alone
+    (index, n given: the message-passing form) equals its row of the whole swarm."""
+    graphs = np.stack([_s6_graph(7, s) for s in range(3)])
+    x0 = np.random.default_rng(3).uniform(0, 10, size=(3, 7, 2))
+    eps = comm.resolve_epsilon(graphs)[:, None]
+    batch = comm.consensus_start(x0)
+    singles = [comm.consensus_start(x0[b]) for b in range(3)]
+    for _ in range(30):
+        batch = comm.consensus_round(batch, graphs, comm.consensus_message(batch), eps)
+        singles = [comm.consensus_round(s, graphs[b], comm.consensus_message(s), eps[b])
+                   for b, s in enumerate(singles)]
+    for b, single in enumerate(singles):
+        for got, want in zip(batch, single, strict=True):
+            np.testing.assert_allclose(np.asarray(got)[b], want, rtol=0, atol=1e-13)
+    A, x0 = graphs[0], x0[0]
+    whole = comm.consensus_start(x0)
+    robot = comm.consensus_start(x0[2:3], n=7, index=[2])
+    for _ in range(30):
+        inn = np.flatnonzero(A[2] > 0)
+        msg = comm.ConsensusMessage(*(np.asarray(f)[inn] for f in comm.consensus_message(whole)))
+        robot = comm.consensus_round(robot, A[2:3, inn], msg, eps[0])
+        whole = comm.consensus_round(whole, A, comm.consensus_message(whole), eps[0])
+        for got, want in zip(robot, whole, strict=True):
+            np.testing.assert_allclose(np.asarray(got)[0], np.asarray(want)[2], atol=1e-13)
+
+
+def test_one_round_from_identity_is_the_perron_matrix():
+    """Z[1] = P: non-negative, row-stochastic, positive diagonal for 0 < eps < 1/d_max."""
+    A = _s6_graph(9, seed=2)
+    for eps in (None, 0.3 / A.sum(axis=1).max()):
+        e = comm.resolve_epsilon(A, eps)
+        state = comm.consensus_start(np.zeros((9, 1)), method="plain")
+        Z = comm.consensus_round(state, A, comm.consensus_message(state), e, method="plain").z
+        np.testing.assert_allclose(Z, _perron(A, e), atol=1e-15)
+        np.testing.assert_allclose(Z.sum(axis=1), 1.0, atol=1e-12)
+        assert np.all(Z >= 0) and np.all(np.diagonal(Z) > 0)
 
 
 # --------------------------------------------------------------------------- forms agree
@@ -312,7 +469,7 @@ def test_message_passing_equals_matrix_on_s6_graph(method):
 
 @pytest.mark.parametrize("variant", ["deaf", "mute", "split", "chain"])
 def test_no_nan_or_division_by_zero_on_non_sc_graphs(variant):
-    """§10.10: z_ii > 0 up to the verdict; afterwards w is frozen; never NaN or a warning."""
+    """Theory §10.10: z_ii > 0 up to the verdict; afterwards w is frozen; never NaN or a warning."""
     A = _non_sc_variants(_s6_graph(20, seed=1))[variant]
     x0 = np.random.default_rng(1).uniform(0, 10, size=20)
     with np.errstate(divide="raise", over="raise", invalid="raise"):  # underflow is fine

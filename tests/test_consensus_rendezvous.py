@@ -7,8 +7,9 @@ import pytest
 
 import swarm_marl
 from baselines.consensus import DigraphConsensus, average_consensus
-from baselines.rendezvous import NAME, ConsensusRendezvous, message_slices
+from baselines.rendezvous import NAME, ConsensusRendezvous
 from swarm_marl.core import comm
+from swarm_marl.core.graphs import laplacian
 
 pytestmark = pytest.mark.filterwarnings("ignore:reset\\(\\) ignores unknown options")
 
@@ -29,9 +30,9 @@ def _run(env, policy, seed=0, options=None, each=None):
 
 
 def _perron_vector_local(A, fraction):
-    """gamma of P = I - diag(eps) L with the node-local eps_i = fraction / d_i (spec §7.1)."""
+    """gamma of P = I - diag(eps) L with the node-local eps_i = fraction / d_i (docs/theory.md §5.1.1)."""
     d = A.sum(axis=1)
-    P = np.eye(len(A)) - (fraction / d)[:, None] * comm.laplacian(A)
+    P = np.eye(len(A)) - (fraction / d)[:, None] * laplacian(A)
     return comm.left_perron_vector(P, kind="perron")
 
 
@@ -50,7 +51,7 @@ def test_reaches_the_true_average_where_plain_consensus_does_not(n, seed, cycles
     np.testing.assert_allclose(policy.estimates, np.broadcast_to(mean, (n, 2)), rtol=0, atol=1e-9)
     assert infos["agent_0"]["metrics"]["consensus_error"] < 1e-6  # the robots met there
     assert np.linalg.norm(env.positions - mean, axis=1).max() < 1e-6
-    # plain consensus on the same graph meets at gamma^T x0 instead (spec §7.1)
+    # plain consensus on the same graph meets at gamma^T x0 instead (theory §5.1.1)
     A = env.swarm_state.extras["adjacency"][0]
     plain = ConsensusRendezvous(env, method="plain")
     _run(env, plain, seed=seed)
@@ -122,7 +123,7 @@ def test_node_local_epsilon_against_a_matrix_reference():
     env.reset(seed=6)
     A = env.swarm_state.extras["adjacency"][0]
     x0 = env.swarm_state.extras["initial_values"][0]
-    P = np.eye(n) - (frac / A.sum(axis=1))[:, None] * comm.laplacian(A)
+    P = np.eye(n) - (frac / A.sum(axis=1))[:, None] * laplacian(A)
     state = {"Z": np.eye(n), "w": np.full(n, 1 / n), "x": x0 / n, "k": 0}
 
     def check(k, pol, _env):
@@ -248,8 +249,12 @@ def test_packet_loss_runs_without_nan_and_message_layout():
     policy = ConsensusRendezvous(env)
     _run(env, policy, seed=9)
     assert np.isfinite(policy.estimates).all() and np.isfinite(env.positions).all()
-    sl = message_slices(10, 2)
+    sl = comm.consensus_message_slices(10, 2)
     assert sl["flag"].stop == env.params.message_size == 3 * 10 + 2 * 2 + 1
+    assert sl["flag"].stop == comm.consensus_message_size(10, 2)
+    sizes = [s.stop - s.start for s in sl.values()]
+    assert sizes == [10, 10, 2, 2, 10, 1] and sl["z_hi"].start == 0
+    assert all(a.stop == b.start for a, b in zip(list(sl.values()), list(sl.values())[1:]))
 
 
 def test_robot_failures_keep_the_policy_finite_and_in_step_with_env_agents():
@@ -316,7 +321,7 @@ def test_invalid_arguments_raise_naming_the_parameter():
         ConsensusRendezvous(swarm_marl.parallel_env("aggregation", n_agents=6))
     with pytest.raises(ValueError, match="obs_mode"):
         ConsensusRendezvous(swarm_marl.parallel_env("rendezvous", n_agents=6, obs_mode="dict"))
-    # a common epsilon must satisfy epsilon < 1/d_i at every robot (spec §7.6)
+    # a common epsilon must satisfy epsilon < 1/d_i at every robot (theory §5.1.3)
     policy = ConsensusRendezvous(env, epsilon=10.0)
     obs, _ = env.reset(seed=0)
     obs, *_ = env.step(policy.act(obs))

@@ -11,11 +11,6 @@ import swarm_marl
 from swarm_marl.core import comm
 from swarm_marl.envs import rendezvous_v0
 from swarm_marl.scenarios import make_scenario
-from swarm_marl.scenarios.rendezvous import (
-    consensus_message_size,
-    link_uniforms,
-    strongly_connected,
-)
 
 pytestmark = [pytest.mark.filterwarnings("ignore:actions outside the action space"),
               pytest.mark.filterwarnings("ignore:reset\\(\\) ignores unknown options")]
@@ -56,7 +51,7 @@ def test_action_and_observation_spaces():
     n, d = 6, 2
     env = swarm_marl.parallel_env("rendezvous", n_agents=n)
     p = env.params
-    s = consensus_message_size(n, d)
+    s = comm.consensus_message_size(n, d)
     assert p.message_size == s == 3 * n + 2 * d + 1
     act = env.action_space("agent_0")
     assert isinstance(act, spaces.Box) and act.dtype == np.float32 and act.shape == (d + s,)
@@ -124,7 +119,7 @@ def test_range_adjacency_convention_against_double_loop():
             for j in range(12):
                 hears = i != j and np.linalg.norm(pos[b, i] - pos[b, j]) <= ranges[b, j]
                 assert adj[b, i, j] == (wts[b, i, j] if hears else 0.0)
-    assert strongly_connected(adj).all() and st.extras["strongly_connected"].all()
+    assert comm.is_strongly_connected(adj).all() and st.extras["strongly_connected"].all()
     # heterogeneous ranges give one-way links
     assert np.any((adj > 0) != (np.swapaxes(adj, 1, 2) > 0))
     # weights are float32-representable and inside weight_range
@@ -144,14 +139,6 @@ def test_path_loss_without_shadowing_is_the_range_graph_and_shadowing_breaks_sym
     st = c.initial_state(np.random.default_rng(6), 4)
     hears = st.extras["adjacency"] > 0
     assert np.any(hears != np.swapaxes(hears, 1, 2))  # equal ranges, asymmetric by shadowing
-
-
-def test_strongly_connected_kernel_matches_scipy():
-    rng = np.random.default_rng(7)
-    for n in (1, 2, 5, 17):
-        A = (rng.random((40, n, n)) < 0.15).astype(float)
-        A[:, np.arange(n), np.arange(n)] = 0
-        np.testing.assert_array_equal(strongly_connected(A), comm.is_strongly_connected(A))
 
 
 def test_fixed_topology_is_frozen_and_position_topology_follows_positions():
@@ -238,10 +225,11 @@ def test_packet_loss_drops_links_at_the_configured_rate():
 
 
 def test_link_uniforms_are_uniform_and_batched_equals_per_swarm():
-    u = link_uniforms(np.array([1, 2, 3], np.uint64), np.array([0, 5, 9]), 30)
+    u = comm.link_uniforms(np.array([1, 2, 3], np.uint64), np.array([0, 5, 9]), 30)
     assert u.shape == (3, 30, 30) and u.min() >= 0.0 and u.max() < 1.0
     assert abs(u.mean() - 0.5) < 0.02
-    np.testing.assert_array_equal(u[1], link_uniforms(np.array([2], np.uint64), np.array([5]), 30)[0])
+    one = comm.link_uniforms(np.array([2], np.uint64), np.array([5]), 30)[0]
+    np.testing.assert_array_equal(u[1], one)
     sc = make_scenario("rendezvous", n_agents=8, packet_loss=0.4, comm_topology="position")
     rng = np.random.default_rng(13)
     state = sc.initial_state(rng, 3)
@@ -340,6 +328,64 @@ def test_unreachable_strongly_connected_start_raises():
                                   max_init_tries=3)
     with pytest.raises(ValueError, match="max_init_tries"):
         env.reset(seed=0)
+
+
+# ------------------------------------------------------------------- derived defaults
+
+
+def test_transmission_range_follows_the_visibility_radius():
+    """Issue: with r = 8 the fixed default ranges (2, 4) could not sample a strongly connected
+    start (the spread grows with r). ``transmission_range=None`` is (2r/3, 4r/3) now."""
+    env = swarm_marl.parallel_env("rendezvous", visibility_radius=8.0)
+    p = env.params
+    assert p.transmission_range == pytest.approx((16 / 3, 32 / 3))
+    assert p.is_derived("transmission_range")
+    env.reset(seed=0)
+    assert env.swarm_state.extras["strongly_connected"].all()
+    ranges = env.swarm_state.extras["ranges"]
+    assert ranges.min() >= 16 / 3 and ranges.max() <= 32 / 3
+    _, _, _, _, infos = env.step(_sample_actions(env, np.random.default_rng(0)))
+    assert infos["agent_0"]["metrics"]["strongly_connected"] == 1
+    # the numbers at the default r = 3 are unchanged
+    default = make_scenario("rendezvous").params
+    assert default.transmission_range == (2.0, 4.0) and default.position_bound == 1e3
+    # a scaled start: the same draws at r = 3 and r = 8, positions and ranges times 8/3
+    a = make_scenario("rendezvous", n_agents=12).initial_state(np.random.default_rng(3), 2)
+    b = make_scenario("rendezvous", n_agents=12,
+                      visibility_radius=8.0).initial_state(np.random.default_rng(3), 2)
+    np.testing.assert_allclose(b.extras["ranges"], a.extras["ranges"] * 8 / 3, rtol=1e-12)
+    np.testing.assert_array_equal(a.extras["adjacency"] > 0, b.extras["adjacency"] > 0)
+
+
+@pytest.mark.parametrize("r", [0.3, 1.0, 10.0])
+@pytest.mark.parametrize("n", [1, 2, 60])
+def test_derived_defaults_sample_a_start_at_any_radius(r, n):
+    env = swarm_marl.parallel_env("rendezvous", n_agents=n, visibility_radius=r,
+                                  compute_lambda2=False)
+    env.reset(seed=0)
+    assert env.swarm_state.extras["strongly_connected"].all()
+    env.step(_sample_actions(env, np.random.default_rng(1)))
+
+
+def test_replace_rederives_only_derived_defaults_and_explicit_values_are_refused_by_name():
+    p = make_scenario("rendezvous").params
+    q = p.replace(visibility_radius=6.0)
+    assert q.transmission_range == (4.0, 8.0) and q.is_derived("transmission_range")
+    explicit = make_scenario("rendezvous", transmission_range=(1.0, 2.0)).params
+    assert explicit.replace(visibility_radius=6.0).transmission_range == (1.0, 2.0)
+    assert p.replace(visibility_radius=6.0, transmission_range=(1.0, 1.5)).transmission_range \
+        == (1.0, 1.5)
+    big = make_scenario("rendezvous", n_agents=10, visibility_radius=500.0).params
+    assert big.position_bound == pytest.approx(100 * big.spread) and big.position_bound > 1e3
+    assert p.replace(visibility_radius=500.0).position_bound == big.position_bound
+    with pytest.raises(ValueError, match="position_bound"):  # given explicitly: checked
+        make_scenario("rendezvous", visibility_radius=500.0, position_bound=400.0)
+    # an explicit transmission_range that cannot connect the start: named, not "derived"
+    env = swarm_marl.parallel_env("rendezvous", visibility_radius=8.0,
+                                  transmission_range=(2.0, 4.0), max_init_tries=5)
+    with pytest.raises(ValueError, match=r"transmission_range=\(2, 4\), init_spread") as err:
+        env.reset(seed=0)
+    assert "transmission_range=(2, 4) (derived" not in str(err.value)
 
 
 def test_scenario_step_accepts_full_or_motion_only_actions():

@@ -12,6 +12,7 @@ __all__ = [
     "check_real",
     "check_choice",
     "check_array",
+    "check_generator",
 ]
 
 
@@ -72,6 +73,13 @@ def check_array(name: str, value: Any, *, shape: tuple[int | None, ...] | None =
     if finite and not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must contain only finite values (no NaN or inf)")
     return arr
+
+
+def check_generator(name: str, value: Any) -> np.random.Generator:
+    """Return ``value`` if it is a ``numpy.random.Generator``; else raise ``TypeError`` naming ``name``."""
+    if not isinstance(value, np.random.Generator):
+        raise TypeError(f"{name} must be a numpy.random.Generator, got {type(value).__name__}")
+    return value
 
 
 def _range(low, high) -> str:

@@ -1,54 +1,90 @@
-"""Directed communication graphs for robot swarms: link models, Laplacians, Perron matrices.
+"""Directed communication graphs for robot swarms: link models, step sizes, consensus rounds.
 
 Pure numpy kernels, vectorized over leading batch axes: positions ``pos`` have shape
 ``(..., n, d)`` and adjacency matrices shape ``(..., n, n)``.
 
-Convention (spec §7.1, §10.8): the weighted adjacency has ``A[..., i, j] > 0`` iff robot
+Convention (docs/theory.md §5.1.1, §10.8): the weighted adjacency has ``A[..., i, j] > 0`` iff robot
 ``i`` **receives** from robot ``j`` (``j`` is an in-neighbour of ``i``), and
-``A[..., i, i] = 0``. Degrees are weighted **in**-degrees (row sums), the Laplacian is
-``L = diag(d) - A`` (row sums zero) and the Perron matrix is ``P = I - epsilon L`` with
-``0 < epsilon < 1/d_max`` (spec §7.6).
+``A[..., i, i] = 0``. Degrees are weighted **in**-degrees (row sums,
+:func:`swarm_marl.core.graphs.degree`), the Laplacian is ``L = diag(d) - A`` (row sums zero,
+:func:`swarm_marl.core.graphs.laplacian`) and the Perron matrix is ``P = I - epsilon L`` with
+``0 < epsilon < 1/d_max`` (theory §5.1.3, :func:`resolve_epsilon`).
 
-Link models (spec §11.6):
+Link models (theory §11.6):
 
 * :func:`range_adjacency`: robot ``i`` hears robot ``j`` iff ``||x_i - x_j|| <= R_j``,
   where ``R_j`` is ``j``'s own transmission range; heterogeneous ranges give one-way links.
 * :func:`path_loss_adjacency`: log-distance path loss with log-normal shadowing, drawn per
   directed link (thesis §6.2, RSSI chapter); ``i`` hears ``j`` iff the received power is at
-  least the receiver sensitivity.
-* :func:`drop_packets`: independent per-link packet loss for one round.
+  least the receiver sensitivity. :func:`tx_power_for_range` sets a sender's power from
+  the nominal range it should have.
+* :func:`drop_packets`: independent per-link packet loss for one round, from a generator
+  or from the counter-based :func:`link_uniforms` (a pure function of seed, round, link).
+
+Consensus (theory §5.2-§5.3): :func:`consensus_start` and :func:`consensus_round` are the one
+kernel of the left-eigenvector estimation, the finite-time strong-connectivity verification
+and the corrected average consensus, run by every robot on what it heard in a round; the
+matrix form, the per-robot message-passing form and the ``consensus_rendezvous`` policy of
+:mod:`baselines` all call it. :func:`consensus_message_size` and
+:func:`consensus_message_slices` give the float layout of one broadcast in the
+``rendezvous`` scenario's message channel.
 
 :func:`is_strongly_connected` and :func:`left_perron_vector` are exact centralised
-references for tests and analysis, not something a robot could compute.
+references for metrics, tests and analysis, not something a robot could compute.
 """
 
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
+from swarm_marl.core._validate import (
+    check_array,
+    check_choice,
+    check_generator,
+    check_int,
+    check_real,
+)
+from swarm_marl.core.geometry import pairwise_distances
+from swarm_marl.core.graphs import degree, laplacian
+
 __all__ = [
+    "CONSENSUS_METHODS",
     "DEFAULT_EPSILON_FRACTION",
     "EMPTY_GRAPH_EPSILON",
+    "NEAR_FIELD_DISTANCE",
+    "STRONG_CLOSURE_MAX_N",
+    "Z_FLOOR",
+    "ConsensusMessage",
+    "ConsensusState",
+    "consensus_message",
+    "consensus_message_size",
+    "consensus_message_slices",
+    "consensus_round",
+    "consensus_start",
+    "consensus_verdict",
     "default_epsilon",
     "drop_packets",
-    "in_degree",
     "is_strongly_connected",
-    "laplacian",
     "left_perron_vector",
-    "max_in_degree",
-    "nominal_range",
+    "link_uniforms",
     "path_loss_adjacency",
-    "perron_matrix",
     "range_adjacency",
+    "resolve_epsilon",
     "ring_with_chords",
     "rssi",
+    "tx_power_for_range",
     "validate_adjacency",
+    "verification_rounds",
 ]
 
 DEFAULT_EPSILON_FRACTION = 0.9
-"""Default step size as a fraction of ``1/d_max`` (spec §7.6: "a practical choice")."""
+"""Default step size as a fraction of ``1/d_max`` (theory §5.1.3: "a practical choice")."""
 
 EMPTY_GRAPH_EPSILON = 0.5
 """Step size used when ``d_max == 0`` (no links: ``L = 0``, ``P = I`` for any epsilon)."""
@@ -61,16 +97,24 @@ _REFERENCE_LOSS_DB = 40.0  # free-space loss at d0 = 1 m and 2.4 GHz: 20 log10(4
 _SHADOWING_STD_DB = 4.0  # log-normal shadowing standard deviation
 _SENSITIVITY_DBM = -85.0  # receiver sensitivity (nominal range 10**(45/30) ~ 31.6 m)
 
+NEAR_FIELD_DISTANCE = 0.1
+"""Reference distance ``d0`` (m) for links a few metres long, with each sender's power set
+from its nominal range (:func:`tx_power_for_range`): robots closer than 10 cm are treated as
+10 cm apart (the near field is not modelled), so a pair that close always hears each other
+unless shadowing says otherwise."""
+
+STRONG_CLOSURE_MAX_N = 64
+""":func:`is_strongly_connected` tests graphs up to this size by batched boolean squaring
+(matrix products), larger ones by one scipy call on the block-diagonal batch graph."""
+
 
 # --------------------------------------------------------------------------- validation
 
 
 def _check_positions(pos: ArrayLike) -> NDArray[np.float64]:
-    pos = np.asarray(pos, dtype=float)
+    pos = check_array("pos", pos)
     if pos.ndim < 2 or pos.shape[-2] < 1 or pos.shape[-1] < 1:
         raise ValueError(f"pos must have shape (..., n, d) with n, d >= 1; got shape {pos.shape}")
-    if not np.all(np.isfinite(pos)):
-        raise ValueError("pos must be finite (no NaN or inf)")
     return pos
 
 
@@ -79,7 +123,7 @@ def validate_adjacency(A: ArrayLike, name: str = "A") -> NDArray[np.float64]:
 
     Args:
         A: weighted adjacency of shape ``(..., n, n)``, ``A[..., i, j] > 0`` iff robot ``i``
-            receives from robot ``j`` (spec §7.1).
+            receives from robot ``j`` (theory §5.1.1).
         name: parameter name used in error messages.
 
     Returns:
@@ -97,34 +141,12 @@ def validate_adjacency(A: ArrayLike, name: str = "A") -> NDArray[np.float64]:
     if np.any(A < 0):
         raise ValueError(f"{name} must have non-negative weights (a_ij >= 0); got min {A.min()}")
     if np.any(np.diagonal(A, axis1=-2, axis2=-1) != 0):
-        raise ValueError(f"{name} must have a zero diagonal (a_ii = 0, spec §7.1)")
+        raise ValueError(f"{name} must have a zero diagonal (a_ii = 0, theory §5.1.1)")
     return A
 
 
-def _check_finite_scalar(value: float, name: str) -> float:
-    value = float(value)
-    if not np.isfinite(value):
-        raise ValueError(f"{name} must be finite; got {value}")
-    return value
-
-
-def _check_positive_scalar(value: float, name: str) -> float:
-    value = _check_finite_scalar(value, name)
-    if value <= 0:
-        raise ValueError(f"{name} must be > 0; got {value}")
-    return value
-
-
-def _check_generator(rng: object, name: str = "rng") -> np.random.Generator:
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"{name} must be a numpy.random.Generator; got {type(rng).__name__}")
-    return rng
-
-
-def _pairwise_distance(pos: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``dist[..., i, j] = ||x_i - x_j||`` for ``pos`` of shape ``(..., n, d)``."""
-    diff = pos[..., :, None, :] - pos[..., None, :, :]
-    return np.sqrt(np.sum(diff * diff, axis=-1))
+def _positive(name: str, value: float) -> float:
+    return check_real(name, value, low=0.0, low_open=True)
 
 
 def _zero_diagonal(M: NDArray) -> NDArray:
@@ -160,7 +182,7 @@ def range_adjacency(
 ) -> NDArray[np.float64]:
     """Directed range graph: robot ``i`` hears robot ``j`` iff ``||x_i - x_j|| <= R_j``.
 
-    Spec §11.6. ``R_j`` is the transmission range of the *sender* ``j``, so heterogeneous
+    Theory §11.6. ``R_j`` is the transmission range of the *sender* ``j``, so heterogeneous
     ranges make links one-way (a long-range robot is heard by a short-range one that it
     cannot hear).
 
@@ -189,42 +211,43 @@ def range_adjacency(
         ) from err
     if np.any(np.isnan(ranges)) or np.any(ranges <= 0):
         raise ValueError("ranges must be > 0 (inf allowed, NaN not)")
-    hears = _pairwise_distance(pos) <= ranges[..., None, :]
+    hears = pairwise_distances(pos) <= ranges[..., None, :]
     return _apply_weights(hears, weights)
 
 
-def nominal_range(
-    tx_power_dbm: ArrayLike = _TX_POWER_DBM,
+def tx_power_for_range(
+    ranges: ArrayLike,
     path_loss_exponent: float = _PATH_LOSS_EXPONENT,
     reference_loss_db: float = _REFERENCE_LOSS_DB,
     sensitivity_dbm: float = _SENSITIVITY_DBM,
     reference_distance: float = 1.0,
 ) -> NDArray[np.float64]:
-    """Distance at which the mean (unshadowed) RSSI equals the receiver sensitivity.
+    """Transmit power that gives each sender the nominal (unshadowed) range ``R_j``.
 
     Inverts the log-distance model of :func:`rssi`:
-    ``d = d0 * 10 ** ((P_tx - PL(d0) - S) / (10 n))``. With zero shadowing,
-    :func:`path_loss_adjacency` is the :func:`range_adjacency` of these ranges (for
-    ``d >= d0``).
+    ``P_tx,j = S + PL(d0) + 10 n log10(R_j / d0)``, so the mean RSSI at distance ``R_j``
+    equals the sensitivity ``S``. With zero shadowing, :func:`path_loss_adjacency` with these
+    powers is the :func:`range_adjacency` of ``ranges`` (for ``R_j >= d0``); with shadowing,
+    ``PL(d0)`` and ``S`` cancel out and only ``n``, ``d0`` and the shadowing matter.
 
     Args:
-        tx_power_dbm: transmit power(s) in dBm (scalar or per robot).
+        ranges: nominal ranges ``R_j > 0`` in metres (finite; scalar or per robot).
         path_loss_exponent: path-loss exponent ``n > 0``.
         reference_loss_db: path loss ``PL(d0)`` at the reference distance, in dB.
         sensitivity_dbm: receiver sensitivity in dBm.
         reference_distance: reference distance ``d0 > 0``.
 
     Returns:
-        The nominal range(s), same shape as ``tx_power_dbm``.
+        The transmit power(s) in dBm, same shape as ``ranges``.
     """
-    n_exp = _check_positive_scalar(path_loss_exponent, "path_loss_exponent")
-    d0 = _check_positive_scalar(reference_distance, "reference_distance")
-    pl0 = _check_finite_scalar(reference_loss_db, "reference_loss_db")
-    sens = _check_finite_scalar(sensitivity_dbm, "sensitivity_dbm")
-    tx = np.asarray(tx_power_dbm, dtype=float)
-    if not np.all(np.isfinite(tx)):
-        raise ValueError("tx_power_dbm must be finite")
-    return d0 * 10.0 ** ((tx - pl0 - sens) / (10.0 * n_exp))
+    n_exp = _positive("path_loss_exponent", path_loss_exponent)
+    d0 = _positive("reference_distance", reference_distance)
+    pl0 = check_real("reference_loss_db", reference_loss_db)
+    sens = check_real("sensitivity_dbm", sensitivity_dbm)
+    ranges = check_array("ranges", ranges)
+    if np.any(ranges <= 0):
+        raise ValueError(f"ranges must be finite and > 0; got min {ranges.min():g}")
+    return sens + pl0 + 10.0 * n_exp * np.log10(ranges / d0)
 
 
 def rssi(
@@ -235,6 +258,7 @@ def rssi(
     reference_loss_db: float = _REFERENCE_LOSS_DB,
     shadowing_std_db: float = _SHADOWING_STD_DB,
     reference_distance: float = 1.0,
+    shadowing: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """Received signal strength of every directed link, log-distance model (thesis §6.2).
 
@@ -242,21 +266,24 @@ def rssi(
     ``X_ij ~ N(0, sigma^2)`` drawn independently for every ordered pair ``(i, j)``, so the
     links ``i <- j`` and ``j <- i`` fade independently and can be asymmetric. Distances
     below ``d0`` are clamped to ``d0`` (the near field is not modelled; this also keeps
-    coincident robots finite).
+    coincident robots finite). The shadowing is drawn from ``rng``, or given as
+    ``shadowing`` (e.g. drawn once per episode and kept while the robots move).
 
     The defaults (0 dBm, ``n = 3``, ``PL(1 m) = 40 dB``, ``sigma = 4 dB``) are typical of a
     2.4 GHz IEEE 802.15.4 radio; the thesis' fitted values are unknown [U].
 
     Args:
         pos: positions in metres, shape ``(..., n, d)``.
-        rng: generator for the shadowing; may be ``None`` only when
-            ``shadowing_std_db == 0``.
+        rng: generator for the shadowing; may be ``None`` when ``shadowing_std_db == 0``
+            or ``shadowing`` is given.
         tx_power_dbm: transmit power of each *sender*, scalar or broadcastable to
             ``(..., n)``.
         path_loss_exponent: ``n > 0``.
         reference_loss_db: ``PL(d0)`` in dB.
-        shadowing_std_db: ``sigma >= 0`` in dB.
+        shadowing_std_db: ``sigma >= 0`` in dB (ignored when ``shadowing`` is given).
         reference_distance: ``d0 > 0`` in metres.
+        shadowing: pre-drawn ``X_ij`` in dB, broadcastable to ``(..., n, n)``, used instead
+            of drawing from ``rng``.
 
     Returns:
         ``RSSI[..., i, j]`` in dBm: the power robot ``i`` receives from robot ``j``; the
@@ -267,12 +294,10 @@ def rssi(
         TypeError: if shadowing is requested and ``rng`` is not a ``numpy.random.Generator``.
     """
     pos = _check_positions(pos)
-    n_exp = _check_positive_scalar(path_loss_exponent, "path_loss_exponent")
-    d0 = _check_positive_scalar(reference_distance, "reference_distance")
-    pl0 = _check_finite_scalar(reference_loss_db, "reference_loss_db")
-    sigma = _check_finite_scalar(shadowing_std_db, "shadowing_std_db")
-    if sigma < 0:
-        raise ValueError(f"shadowing_std_db must be >= 0; got {sigma}")
+    n_exp = _positive("path_loss_exponent", path_loss_exponent)
+    d0 = _positive("reference_distance", reference_distance)
+    pl0 = check_real("reference_loss_db", reference_loss_db)
+    sigma = check_real("shadowing_std_db", shadowing_std_db, low=0.0)
     tx = np.asarray(tx_power_dbm, dtype=float)
     if not np.all(np.isfinite(tx)):
         raise ValueError("tx_power_dbm must be finite")
@@ -282,10 +307,17 @@ def rssi(
         raise ValueError(
             f"tx_power_dbm must broadcast to (..., n) = {pos.shape[:-1]}; got {tx.shape}"
         ) from err
-    dist = np.maximum(_pairwise_distance(pos), d0)
+    dist = np.maximum(pairwise_distances(pos), d0)
     power = tx[..., None, :] - pl0 - 10.0 * n_exp * np.log10(dist / d0)
-    if sigma > 0:
-        power = power + _check_generator(rng).normal(0.0, sigma, size=power.shape)
+    if shadowing is not None:
+        shadowing = check_array("shadowing", shadowing)
+        try:
+            power = power + np.broadcast_to(shadowing, power.shape)
+        except ValueError as err:
+            raise ValueError(f"shadowing must broadcast to (..., n, n) = {power.shape}; got "
+                             f"{shadowing.shape}") from err
+    elif sigma > 0:
+        power = power + check_generator("rng", rng).normal(0.0, sigma, size=power.shape)
     n = power.shape[-1]
     power[..., np.arange(n), np.arange(n)] = -np.inf
     return power
@@ -301,16 +333,19 @@ def path_loss_adjacency(
     sensitivity_dbm: float = _SENSITIVITY_DBM,
     reference_distance: float = 1.0,
     weights: ArrayLike | None = None,
+    shadowing: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
-    """Directed graph of the links whose RSSI reaches the receiver sensitivity (spec §11.6).
+    """Directed graph of the links whose RSSI reaches the receiver sensitivity (theory §11.6).
 
     Robot ``i`` hears robot ``j`` iff ``RSSI_ij >= sensitivity_dbm`` with ``RSSI`` from
     :func:`rssi` (one shadowing draw per directed link, so links can be one-way). With the
-    defaults the nominal (unshadowed) range is about 31.6 m (:func:`nominal_range`).
+    defaults the nominal (unshadowed) range is about 31.6 m; :func:`tx_power_for_range`
+    gives the powers of chosen nominal ranges.
 
     Args:
         pos: positions in metres, shape ``(..., n, d)``.
-        rng: generator for the shadowing (``None`` allowed when ``shadowing_std_db == 0``).
+        rng: generator for the shadowing (``None`` allowed when ``shadowing_std_db == 0``
+            or ``shadowing`` is given).
         tx_power_dbm: sender transmit power(s) in dBm, scalar or broadcastable to
             ``(..., n)``.
         path_loss_exponent: ``n > 0``.
@@ -319,11 +354,12 @@ def path_loss_adjacency(
         sensitivity_dbm: receiver sensitivity in dBm.
         reference_distance: ``d0 > 0`` in metres.
         weights: optional link weights broadcastable to ``(..., n, n)``; ``None`` gives 1.0.
+        shadowing: pre-drawn shadowing ``X_ij`` in dB (see :func:`rssi`).
 
     Returns:
         Weighted adjacency of shape ``(..., n, n)``, zero diagonal.
     """
-    sens = _check_finite_scalar(sensitivity_dbm, "sensitivity_dbm")
+    sens = check_real("sensitivity_dbm", sensitivity_dbm)
     power = rssi(
         pos,
         rng,
@@ -332,29 +368,46 @@ def path_loss_adjacency(
         reference_loss_db=reference_loss_db,
         shadowing_std_db=shadowing_std_db,
         reference_distance=reference_distance,
+        shadowing=shadowing,
     )
     return _apply_weights(power >= sens, weights)
 
 
-def drop_packets(A: ArrayLike, rng: np.random.Generator, loss_prob: ArrayLike) -> NDArray:
+def drop_packets(
+    A: ArrayLike,
+    rng: np.random.Generator | None,
+    loss_prob: ArrayLike,
+    uniforms: ArrayLike | None = None,
+) -> NDArray:
     """Drop each directed link independently with probability ``loss_prob`` for one round.
+
+    Link ``j -> i`` is kept iff ``u_ij >= loss_prob`` for a uniform ``u_ij`` in ``[0, 1)``,
+    drawn from ``rng`` or given as ``uniforms`` (e.g. :func:`link_uniforms`, which keeps
+    a simulation step a pure function of its state).
 
     Args:
         A: weighted adjacency ``(..., n, n)``.
-        rng: generator for the loss draws.
+        rng: generator for the loss draws (``None`` when ``uniforms`` is given).
         loss_prob: drop probability in ``[0, 1]``, scalar or broadcastable to ``A``
             (e.g. per receiver ``(..., n, 1)``).
+        uniforms: pre-drawn uniforms in ``[0, 1)`` of ``A``'s shape, used instead of ``rng``.
 
     Returns:
         A copy of ``A`` with the dropped links set to 0 (``loss_prob = 0`` keeps every
         link, ``loss_prob = 1`` drops every link).
 
     Raises:
-        ValueError: on an invalid ``A`` or ``loss_prob`` outside ``[0, 1]``.
-        TypeError: if ``rng`` is not a ``numpy.random.Generator``.
+        ValueError: on an invalid ``A``, ``loss_prob`` outside ``[0, 1]`` or ``uniforms``
+            of the wrong shape.
+        TypeError: if ``uniforms`` is None and ``rng`` is not a ``numpy.random.Generator``.
     """
     A = validate_adjacency(A)
-    rng = _check_generator(rng)
+    if uniforms is None:
+        uniforms = check_generator("rng", rng).random(A.shape)
+    else:
+        uniforms = check_array("uniforms", uniforms)
+        if uniforms.shape != A.shape:
+            raise ValueError(f"uniforms must have A's shape {A.shape}; got {uniforms.shape}")
     loss_prob = np.asarray(loss_prob, dtype=float)
     if np.any(np.isnan(loss_prob)) or np.any(loss_prob < 0) or np.any(loss_prob > 1):
         raise ValueError("loss_prob must lie in [0, 1]")
@@ -364,8 +417,43 @@ def drop_packets(A: ArrayLike, rng: np.random.Generator, loss_prob: ArrayLike) -
         raise ValueError(
             f"loss_prob must broadcast to A's shape {A.shape}; got {loss_prob.shape}"
         ) from err
-    keep = rng.random(A.shape) >= loss_prob  # random() is in [0, 1): p=0 keeps, p=1 drops
+    keep = uniforms >= loss_prob  # u is in [0, 1): p=0 keeps, p=1 drops
     return np.where(keep, A, 0.0)
+
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+
+
+def _splitmix64(x: np.ndarray) -> np.ndarray:
+    with np.errstate(over="ignore"):
+        x = x + _GOLDEN
+        x = (x ^ (x >> np.uint64(30))) * _MIX1
+        x = (x ^ (x >> np.uint64(27))) * _MIX2
+    return x ^ (x >> np.uint64(31))
+
+
+def link_uniforms(seed: ArrayLike, t: ArrayLike, n: int) -> NDArray[np.float64]:
+    """Counter-based uniforms in ``[0, 1)`` per swarm, round and directed link, ``(B, n, n)``.
+
+    ``u[b, i, j] = H(seed_b, t_b, i, j)`` with the splitmix64 mixer: no generator state, so
+    a simulation step that draws its packet losses here stays a pure function of its state
+    (the per-swarm ``seed`` lives in the state) and a batched step draws exactly what the
+    per-swarm steps draw. Feed them to :func:`drop_packets` as ``uniforms``.
+
+    Args:
+        seed: ``(B,)`` uint64 per-swarm seeds.
+        t: ``(B,)`` round indices.
+        n: number of robots.
+    """
+    seed = np.asarray(seed, np.uint64)
+    t = np.asarray(t).astype(np.uint64)
+    with np.errstate(over="ignore"):
+        key = _splitmix64(seed ^ _splitmix64(t))
+        link = np.arange(n * n, dtype=np.uint64).reshape(n, n) * _GOLDEN
+        z = _splitmix64(_splitmix64(key[:, None, None] + link))
+    return (z >> np.uint64(11)).astype(np.float64) * (2.0**-53)
 
 
 def ring_with_chords(
@@ -374,7 +462,7 @@ def ring_with_chords(
     chord_prob: float = 0.15,
     weight_range: tuple[float, float] = (0.1, 1.0),
 ) -> NDArray[np.float64]:
-    """Strongly connected test digraph of spec §8 row S6: directed ring plus random chords.
+    """Strongly connected test digraph of theory §8 row S6: directed ring plus random chords.
 
     Robot ``i`` hears robot ``i - 1 (mod n)`` (the ring makes the graph strongly connected);
     every other ordered pair ``(i, j)``, ``i != j``, is a chord ``j -> i`` with probability
@@ -389,14 +477,12 @@ def ring_with_chords(
     Returns:
         Weighted adjacency of shape ``(n, n)``.
     """
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"n must be an integer >= 1; got {n!r}")
-    if not 0.0 <= float(chord_prob) <= 1.0:
-        raise ValueError(f"chord_prob must lie in [0, 1]; got {chord_prob}")
+    n = check_int("n", n, low=1)
+    chord_prob = check_real("chord_prob", chord_prob, low=0.0, high=1.0)
     low, high = (float(v) for v in weight_range)
     if not (0 < low <= high and np.isfinite(high)):
         raise ValueError(f"weight_range must satisfy 0 < low <= high < inf; got {weight_range}")
-    rng = _check_generator(rng)
+    rng = check_generator("rng", rng)
     edges = rng.random((n, n)) < chord_prob
     idx = np.arange(n)
     edges[idx, (idx - 1) % n] = True
@@ -404,30 +490,11 @@ def ring_with_chords(
     return np.where(edges, rng.uniform(low, high, size=(n, n)), 0.0)
 
 
-# --------------------------------------------------------------------------- Laplacian & Perron
-
-
-def in_degree(A: ArrayLike) -> NDArray[np.float64]:
-    """Weighted in-degrees ``d_i = sum_j a_ij`` (row sums, spec §7.1), shape ``(..., n)``."""
-    return validate_adjacency(A).sum(axis=-1)
-
-
-def max_in_degree(A: ArrayLike) -> NDArray[np.float64]:
-    """``d_max = max_i d_i``, shape ``A.shape[:-2]`` (a 0-d array for one graph)."""
-    return in_degree(A).max(axis=-1)
-
-
-def laplacian(A: ArrayLike) -> NDArray[np.float64]:
-    """In-degree Laplacian ``L = diag(d) - A`` (spec §7.1): row sums are zero, ``L 1 = 0``."""
-    A = validate_adjacency(A)
-    n = A.shape[-1]
-    L = -A.copy()
-    L[..., np.arange(n), np.arange(n)] = A.sum(axis=-1)
-    return L
+# --------------------------------------------------------------------------- step size
 
 
 def default_epsilon(A: ArrayLike) -> NDArray[np.float64]:
-    """Default step size ``0.9 / d_max`` (spec §7.6), per graph of the batch.
+    """Default step size ``0.9 / d_max`` (theory §5.1.3), per graph of the batch.
 
     If a graph has no links (``d_max == 0``) then ``L = 0`` and every ``epsilon > 0`` gives
     ``P = I``; :data:`EMPTY_GRAPH_EPSILON` (0.5) is returned for it.
@@ -435,9 +502,34 @@ def default_epsilon(A: ArrayLike) -> NDArray[np.float64]:
     Returns:
         Array of shape ``A.shape[:-2]`` (0-d for one graph).
     """
-    d_max = max_in_degree(A)
+    d_max = degree(validate_adjacency(A)).max(axis=-1)
     safe = np.where(d_max > 0, d_max, 1.0)
     return np.where(d_max > 0, DEFAULT_EPSILON_FRACTION / safe, EMPTY_GRAPH_EPSILON)
+
+
+def resolve_epsilon(A: ArrayLike, epsilon: ArrayLike | None = None) -> NDArray[np.float64]:
+    """The step size of each graph: ``epsilon`` checked, or :func:`default_epsilon` if None.
+
+    For ``0 < epsilon < 1/d_max`` (strict, theory §5.1.3) the Perron matrix
+    ``P = I - epsilon L`` is non-negative and row-stochastic with ``p_ii = 1 - epsilon d_i > 0``;
+    :func:`consensus_round` applies it row by row.
+
+    Args:
+        A: weighted adjacency ``(..., n, n)``.
+        epsilon: a scalar or an array of the batch shape ``A.shape[:-2]``; ``None`` gives
+            :func:`default_epsilon` (``0.9 / d_max``, or 0.5 for an empty graph).
+
+    Returns:
+        ``epsilon`` per graph, shape ``A.shape[:-2]`` (0-d for one graph).
+
+    Raises:
+        ValueError: if ``epsilon`` is not in ``(0, 1/d_max)`` (message names ``epsilon``,
+            the value and the allowed range) or ``A`` is invalid.
+    """
+    A = validate_adjacency(A)
+    if epsilon is None:
+        return default_epsilon(A)
+    return _check_epsilon(epsilon, degree(A).max(axis=-1))
 
 
 def _check_epsilon(epsilon: ArrayLike, d_max: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -455,44 +547,22 @@ def _check_epsilon(epsilon: ArrayLike, d_max: NDArray[np.float64]) -> NDArray[np
         value, dm = eps[tuple(first)], d_max[tuple(first)]
         bound = "inf (graph has no links)" if dm == 0 else f"1/d_max = {1.0 / dm:.6g}"
         raise ValueError(
-            f"epsilon must satisfy 0 < epsilon < {bound} (strict, spec §7.6); got {value:.6g}"
+            f"epsilon must satisfy 0 < epsilon < {bound} (strict, theory §5.1.3); got {value:.6g}"
         )
     return eps
-
-
-def perron_matrix(A: ArrayLike, epsilon: ArrayLike | None = None) -> NDArray[np.float64]:
-    """Perron matrix ``P = I - epsilon L`` (spec §7.1).
-
-    For ``0 < epsilon < 1/d_max`` (strict) ``P`` is non-negative and row-stochastic with
-    ``p_ii = 1 - epsilon d_i > 0``; its left Perron vector is ``gamma`` (``gamma^T L = 0``).
-
-    Args:
-        A: weighted adjacency ``(..., n, n)``.
-        epsilon: step size, a scalar or an array of the batch shape ``A.shape[:-2]``;
-            ``None`` gives :func:`default_epsilon` (``0.9 / d_max``, or 0.5 for an empty
-            graph).
-
-    Returns:
-        ``P`` of shape ``(..., n, n)``.
-
-    Raises:
-        ValueError: if ``epsilon`` is not in ``(0, 1/d_max)`` (message names ``epsilon``,
-            the value and the allowed range) or ``A`` is invalid.
-    """
-    A = validate_adjacency(A)
-    d = A.sum(axis=-1)
-    eps = default_epsilon(A) if epsilon is None else _check_epsilon(epsilon, d.max(axis=-1))
-    n = A.shape[-1]
-    P = eps[..., None, None] * A
-    P[..., np.arange(n), np.arange(n)] = 1.0 - eps[..., None] * d
-    return P
 
 
 # --------------------------------------------------------------------------- references
 
 
 def is_strongly_connected(A: ArrayLike) -> bool | NDArray[np.bool_]:
-    """Exact centralised test of strong connectivity (scipy, one call per graph).
+    """Exact centralised test of strong connectivity of a batch of digraphs.
+
+    With ``R = (A > 0) | I``, ``R^k[i, j] > 0`` iff there is a path ``j -> i`` of length at
+    most ``k``, so a graph is strongly connected iff ``R^(n-1)`` is all positive (theory §5.2.1):
+    ``ceil(log2(n - 1))`` batched boolean squarings for ``n <=``
+    :data:`STRONG_CLOSURE_MAX_N`, else one scipy strong-components call on the
+    block-diagonal graph of the whole batch. No Python loop over graphs either way.
 
     Args:
         A: weighted adjacency ``(..., n, n)``; only the support ``A > 0`` matters.
@@ -502,11 +572,21 @@ def is_strongly_connected(A: ArrayLike) -> bool | NDArray[np.bool_]:
         single robot counts as strongly connected.
     """
     A = validate_adjacency(A)
-    flat = A.reshape((-1,) + A.shape[-2:])
-    out = np.array(
-        [connected_components(a > 0, directed=True, connection="strong")[0] == 1 for a in flat],
-        dtype=bool,
-    ).reshape(A.shape[:-2])
+    n = A.shape[-1]
+    if n <= STRONG_CLOSURE_MAX_N:
+        reach = ((A > 0) | np.eye(n, dtype=bool)).astype(np.float32)
+        for _ in range(math.ceil(math.log2(max(n - 1, 1)))):
+            reach = ((reach @ reach) > 0).astype(np.float32)
+        out = np.all(reach > 0, axis=(-2, -1))
+    else:
+        flat = A.reshape((-1, n, n)) > 0
+        b = flat.shape[0]
+        g, i, j = np.nonzero(flat)
+        graph = csr_matrix((np.ones(len(g), np.int8), (g * n + i, g * n + j)),
+                           shape=(b * n, b * n))
+        labels = connected_components(graph, directed=True, connection="strong")[1]
+        labels = labels.reshape(b, n)
+        out = np.all(labels == labels[:, :1], axis=1).reshape(A.shape[:-2])
     return bool(out) if out.ndim == 0 else out
 
 
@@ -514,7 +594,7 @@ def left_perron_vector(M: ArrayLike, kind: str = "adjacency") -> NDArray[np.floa
     """Reference left eigenvector ``gamma`` with ``gamma^T L = 0``, ``1^T gamma = 1``.
 
     Computed with ``numpy.linalg.eig`` of ``L^T`` (eigenvalue closest to 0) or of ``P^T``
-    (eigenvalue closest to 1), normalised to sum 1 (spec §9 item 11). ``gamma`` is unique
+    (eigenvalue closest to 1), normalised to sum 1 (theory §9 item 11). ``gamma`` is unique
     and positive when the graph is strongly connected; when 0 is not a simple eigenvalue of
     ``L`` (several root components) the returned null vector is one of many.
 
@@ -527,7 +607,7 @@ def left_perron_vector(M: ArrayLike, kind: str = "adjacency") -> NDArray[np.floa
         ``gamma`` of shape ``(..., n)``.
     """
     if kind == "adjacency":
-        T, target = np.swapaxes(laplacian(M), -1, -2), 0.0
+        T, target = np.swapaxes(laplacian(validate_adjacency(M, "M")), -1, -2), 0.0
     elif kind == "perron":
         P = np.asarray(M, dtype=float)
         if P.ndim < 2 or P.shape[-1] != P.shape[-2] or not np.all(np.isfinite(P)):
@@ -539,3 +619,237 @@ def left_perron_vector(M: ArrayLike, kind: str = "adjacency") -> NDArray[np.floa
     k = np.argmin(np.abs(vals - target), axis=-1)
     v = np.take_along_axis(vecs, k[..., None, None], axis=-1)[..., 0].real
     return v / v.sum(axis=-1, keepdims=True)
+
+
+# --------------------------------------------------------------------------- consensus (theory §5.2-§5.3)
+
+CONSENSUS_METHODS = ("corrected", "plain", "balancing")
+"""Average-consensus methods of :func:`consensus_round` (theory §5.3)."""
+
+Z_FLOOR = 1e-150
+"""Below this ``z_ii`` the weight ``w_i = 1/(n z_ii)`` is not updated (underflow guard)."""
+
+
+def verification_rounds(n_bound: int) -> int:
+    """Round ``2(n_bound - 1)`` at which every robot's verdict is final (theory §5.2.2)."""
+    return 2 * (check_int("n_bound", n_bound, low=1) - 1)
+
+
+def consensus_message_size(n_agents: int, value_dim: int) -> int:
+    """Floats of one :class:`ConsensusMessage` in a float32 channel: ``3n + 2m + 1``.
+
+    Layout (:func:`consensus_message_slices`)
+    ``[z_hi (n) | z_lo (n) | x_hi (m) | x_lo (m) | sigma (n) | flag (1)]``: the
+    left-eigenvector estimate z_i and the consensus value x_i as float32 (hi, lo) pairs
+    (``hi = fl32(v)``, ``lo = fl32(v - hi)``), the boolean support sigma_i and the flag of
+    the verification (theory §5.2-§5.3). The ``rendezvous`` scenario's default message size.
+    """
+    return 3 * check_int("n_agents", n_agents, low=1) + 2 * check_int("value_dim", value_dim,
+                                                                       low=1) + 1
+
+
+def consensus_message_slices(n_agents: int, value_dim: int) -> dict[str, slice]:
+    """Slices ``z_hi, z_lo, x_hi, x_lo, sigma, flag`` of the layout of
+    :func:`consensus_message_size` (``n = n_agents``, ``m = value_dim``)."""
+    n, m = n_agents, value_dim
+    size = consensus_message_size(n, m)
+    return {"z_hi": slice(0, n), "z_lo": slice(n, 2 * n), "x_hi": slice(2 * n, 2 * n + m),
+            "x_lo": slice(2 * n + m, 2 * n + 2 * m), "sigma": slice(2 * n + 2 * m, size - 1),
+            "flag": slice(size - 1, size)}
+
+
+class ConsensusState(NamedTuple):
+    """What every robot keeps between rounds of the theory §5.2-§5.3 estimators.
+
+    Shapes: ``...`` batch axes, ``r`` robots held (usually the whole swarm, ``r = n``; one
+    robot in the message-passing form), ``n`` robots in the swarm, ``m`` values per robot.
+
+    Attributes:
+        index: ``(..., r)`` int, each robot's own index ``i`` in the swarm (A5.3).
+        round: ``(..., r)`` int, rounds performed (``k``).
+        z: ``(..., r, n)`` left-eigenvector estimates ``z_i`` (theory §5.2).
+        sigma: ``(..., r, n)`` bool supports ``sigma_i`` (theory §5.2.1).
+        flag: ``(..., r)`` bool "somebody cannot reach somebody" flags (theory §5.2.2).
+        w: ``(..., r)`` weights ``w_i = 1/(n z_ii)`` of the corrected method (theory §5.3).
+        x0: ``(..., r, m)`` initial values ``x_i(0)``.
+        x: ``(..., r, m)`` consensus values ``x_i``.
+    """
+
+    index: NDArray[np.int64]
+    round: NDArray[np.int64]
+    z: NDArray[np.float64]
+    sigma: NDArray[np.bool_]
+    flag: NDArray[np.bool_]
+    w: NDArray[np.float64]
+    x0: NDArray[np.float64]
+    x: NDArray[np.float64]
+
+
+class ConsensusMessage(NamedTuple):
+    """What a robot broadcasts each round (theory §5.3): ``z_j, x_j, sigma_j, flag_j``.
+
+    As an inbox (the ``inbox`` of :func:`consensus_round`) the fields carry a slot axis
+    ``K`` before their own: ``z (..., K, n)``, ``x (..., K, m)``, ``sigma (..., K, n)``,
+    ``flag (..., K)``, shared by every receiver; or, with ``per_receiver=True``, each
+    receiver's own slots ``z (..., r, K, n)`` ... ``flag (..., r, K)``.
+    """
+
+    z: NDArray[np.float64]
+    x: NDArray[np.float64]
+    sigma: NDArray[np.bool_]
+    flag: NDArray[np.bool_]
+
+
+def consensus_message(state: ConsensusState) -> ConsensusMessage:
+    """The broadcasts of the robots of ``state`` (the shared inbox of the whole swarm)."""
+    return ConsensusMessage(state.z, state.x, state.sigma, state.flag)
+
+
+def _own(M: NDArray, index: NDArray) -> NDArray:
+    """``M[..., r, index_r]``: each robot's own component, shape ``(..., r)``."""
+    return np.take_along_axis(M, index[..., None], axis=-1)[..., 0]
+
+
+def _mix(p: NDArray[np.float64], values: NDArray, per_receiver: bool) -> NDArray[np.float64]:
+    """``sum_k p[..., r, k] values[..., k, :]``: the weighted sum of each receiver's inbox."""
+    values = values.astype(np.float64, copy=False)
+    if per_receiver:
+        return np.einsum("...k,...kc->...c", p, values)
+    return p @ values
+
+
+def _round_checks(state: ConsensusState, n_bound: int) -> ConsensusState:
+    """End of a round: the local support check at round ``n_bound - 1`` (theory §5.2.1)."""
+    check = state.round == n_bound - 1
+    if not np.any(check):
+        return state
+    return state._replace(flag=state.flag | (check & ~state.sigma.all(axis=-1)))
+
+
+def consensus_start(
+    x0: ArrayLike,
+    n: int | None = None,
+    index: ArrayLike | None = None,
+    method: str = "corrected",
+    n_bound: int | None = None,
+) -> ConsensusState:
+    """Round 0: ``z_i = sigma_i = e_i``, ``flag_i = 0``, ``w_i = 1/n``, ``x_i = w_i x_i(0)``.
+
+    (``x_i = x_i(0)`` for the ``"plain"`` and ``"balancing"`` methods.)
+
+    Args:
+        x0: initial values ``(..., r, m)`` of the ``r`` robots held.
+        n: robots in the swarm; ``None`` gives ``r`` (every robot is held).
+        index: ``(..., r)`` own indices in ``[0, n)``; ``None`` gives ``0 .. r-1``.
+        method: one of :data:`CONSENSUS_METHODS`.
+        n_bound: known bound ``n_bar >= n`` of the verification (theory §10.9); ``None`` gives ``n``.
+
+    Returns:
+        The :class:`ConsensusState` after the end-of-round checks of round 0.
+    """
+    check_choice("method", method, CONSENSUS_METHODS)
+    x0 = np.array(x0, dtype=float)  # a copy: the state never aliases the caller's array
+    r = x0.shape[-2]
+    n = r if n is None else n
+    shape = x0.shape[:-1]
+    index = np.broadcast_to(np.arange(r) if index is None else np.asarray(index), shape)
+    z = np.eye(n)[index]
+    w = np.full(shape, 1.0 / n)
+    x = w[..., None] * x0 if method == "corrected" else x0.copy()
+    state = ConsensusState(index, np.zeros(shape, np.int64), z, z > 0, np.zeros(shape, bool), w,
+                           x0, x)
+    return _round_checks(state, n if n_bound is None else n_bound)
+
+
+def consensus_verdict(
+    state: ConsensusState, n_bound: int | None = None
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """``(decided, verdict)`` per robot: from round ``2(n_bound - 1)`` on, the verdict
+    "strongly connected" is ``not flag_i`` (theory §5.2.2); ``verdict`` is False while undecided."""
+    nb = state.z.shape[-1] if n_bound is None else n_bound
+    decided = state.round >= 2 * (nb - 1)
+    return decided, decided & ~state.flag
+
+
+def consensus_round(
+    state: ConsensusState,
+    weights: ArrayLike,
+    inbox: ConsensusMessage,
+    epsilon: ArrayLike,
+    method: str = "corrected",
+    n_bound: int | None = None,
+    gamma: ArrayLike | None = None,
+    per_receiver: bool = False,
+) -> ConsensusState:
+    """One synchronous broadcast round of every robot held in ``state`` (theory §5.2-§5.3).
+
+    Robot ``i`` uses only its inbox (the messages heard this round and its own incoming
+    weights ``a_ik``, A5.5), its own state and its own step size ``eps_i``. With
+    ``p_ik = eps_i a_ik`` and ``p_ii = 1 - eps_i sum_k a_ik`` (row ``i`` of the Perron matrix
+    ``P = I - diag(eps) L``):
+
+    1. ``z_i <- p_ii z_i + sum_k p_ik z_k`` (left-eigenvector estimate, theory §5.2);
+    2. while ``k < 2(n_bar - 1)``: ``sigma_i <- sigma_i | OR_k sigma_k`` and
+       ``flag_i <- flag_i | OR_k flag_k`` over the messages heard (``a_ik > 0``); at the end
+       of round ``n_bar - 1`` the flag is raised if ``sigma_i`` has a zero (theory §5.2.1-§5.2.2);
+    3. ``px_i = p_ii x_i + sum_k p_ik x_k`` and
+
+       * ``"plain"``: ``x_i <- px_i``;
+       * ``"balancing"``: ``x_i <- x_i + g_i (px_i - x_i)`` with ``g_i`` the exact
+         ``gamma_i`` if given, else the running estimate ``z_ii`` (before this round);
+       * ``"corrected"``: ``x_i <- px_i + (w_i' - w_i) x_i(0)`` with ``w_i' = 1/(n z_ii')``
+         of the new ``z``; ``w`` is frozen once the verdict reads "not strongly connected"
+         (or while ``z_ii' <= Z_FLOOR``), so no division by zero happens (theory §5.3, §10.10).
+
+    The kernel does no validation of the inputs beyond ``method``; its callers check ``A``
+    and ``epsilon`` (:func:`resolve_epsilon`).
+
+    Args:
+        state: the robots' state (:func:`consensus_start`).
+        weights: ``(..., r, K)`` incoming weights ``a_ik >= 0`` of each receiver's ``K``
+            inbox entries (0: nothing heard in that entry); the whole adjacency ``A`` with
+            ``K = n`` for the matrix form.
+        inbox: the messages (:class:`ConsensusMessage`), shared ``(..., K, .)`` (e.g.
+            :func:`consensus_message` of the whole swarm) or per receiver.
+        epsilon: step sizes ``eps_i`` broadcastable to ``(..., r)`` (a common one, A5.4, or
+            node-local ones).
+        method: one of :data:`CONSENSUS_METHODS`.
+        n_bound: known bound ``n_bar >= n`` of the verification; ``None`` gives ``n``.
+        gamma: exact ``gamma_i`` ``(..., r)`` for ``"balancing"`` (``None``: running estimate).
+        per_receiver: the inbox holds each receiver's own slots ``(..., r, K, .)``.
+
+    Returns:
+        The state after the round (``round + 1``).
+    """
+    check_choice("method", method, CONSENSUS_METHODS)
+    n = state.z.shape[-1]
+    nb = n if n_bound is None else n_bound
+    a = np.asarray(weights, dtype=float)
+    eps = np.asarray(epsilon, dtype=float)
+    pa = eps[..., None] * a
+    p_self = 1.0 - eps * a.sum(axis=-1)
+    z_new = p_self[..., None] * state.z + _mix(pa, inbox.z, per_receiver)
+    px = p_self[..., None] * state.x + _mix(pa, inbox.x, per_receiver)
+    verifying = state.round < 2 * (nb - 1)
+    sigma_new, flag_new = state.sigma, state.flag
+    if np.any(verifying):
+        heard = (a > 0).astype(float)
+        got_sigma = _mix(heard, inbox.sigma, per_receiver) > 0
+        got_flag = _mix(heard, inbox.flag[..., None], per_receiver)[..., 0] > 0
+        sigma_new = np.where(verifying[..., None], state.sigma | got_sigma, state.sigma)
+        flag_new = np.where(verifying, state.flag | got_flag, state.flag)
+    w_new = state.w
+    if method == "plain":
+        x_new = px
+    elif method == "balancing":
+        g = _own(state.z, state.index) if gamma is None else np.asarray(gamma, dtype=float)
+        x_new = state.x + g[..., None] * (px - state.x)
+    else:
+        allowed = verifying | consensus_verdict(state, nb)[1]
+        zii = _own(z_new, state.index)
+        ok = allowed & (zii > Z_FLOOR)
+        w_new = np.where(ok, 1.0 / (n * np.where(ok, zii, 1.0)), state.w)
+        x_new = px + (w_new - state.w)[..., None] * state.x0
+    new = ConsensusState(state.index, state.round + 1, z_new, sigma_new, flag_new, w_new,
+                         state.x0, x_new)
+    return _round_checks(new, nb)

@@ -1,13 +1,13 @@
-"""Rendezvous by average consensus over a directed graph (thesis Ch. 5; spec §7, §10.8-§10.10, §11.6).
+"""Rendezvous by average consensus over a directed graph (thesis Ch. 5; docs/theory.md §5, §10.8-10, §11.6).
 
 Description
 -----------
 ``n_agents`` kinematic robots (ẋ_i = u_i) must meet at the average of their initial positions
 x̄⁰ = (1/n) Σ_j x_j⁰ (``target="positions"``), or agree on the average of a per-robot
 measurement drawn at reset (``target="measurement"``). They talk over a **directed, weighted
-communication graph**: ``A[i, j] = a_ij > 0`` iff robot i receives from robot j (spec §7.1,
+communication graph**: ``A[i, j] = a_ij > 0`` iff robot i receives from robot j (theory §5.1.1,
 §10.8). Robot i hears robot j when ``||x_i - x_j|| <= R_j`` (``link_model="range"``), R_j being
-j's own transmission range, so heterogeneous ranges make links one-way (spec §11.6); with
+j's own transmission range, so heterogeneous ranges make links one-way (theory §11.6); with
 ``link_model="path_loss"`` it hears j when a log-distance path-loss RSSI with log-normal
 shadowing (one draw per directed link, at reset) reaches the receiver sensitivity (thesis §6.2);
 robot j's transmit power is set so that its nominal (unshadowed) range is R_j. Optionally every
@@ -24,7 +24,7 @@ weights ``a_ij`` of the links it came over. A robot knows
 only its **incoming** links (A5.5), its own index and n (A5.3). The analytic baseline
 ``consensus_rendezvous`` (:mod:`baselines.rendezvous`) runs the left-eigenvector estimation,
 the finite-time strong-connectivity verification and the corrected average consensus of
-spec §7.3-§7.5 through this channel and drives every robot to x̄⁰.
+theory §5.2-§5.3 through this channel and drives every robot to x̄⁰.
 
 Action space
 ------------
@@ -41,7 +41,8 @@ message            S           ±``message_bound``      broadcast to the out-nei
                                                        saturated (the env clips it to the bounds)
 =================  ==========  ======================  ==========================================
 
-with S = ``message_size`` (default :func:`consensus_message_size` = 3n + 2m + 1, the layout
+with S = ``message_size`` (default :func:`swarm_marl.core.comm.consensus_message_size` =
+3n + 2m + 1, the layout
 the baseline uses: ``[z_hi (n) | z_lo (n) | x_hi (m) | x_lo (m) | sigma (n) | flag (1)]``; see
 :mod:`baselines.rendezvous`) and m = d (positions) or ``measurement_dim``.
 
@@ -98,7 +99,8 @@ that digraph) and ``delivered_links`` (links delivered in the last round, after 
 Starting state
 --------------
 Positions uniform in ``[-s, s]^d`` (``s = init_spread``, default scaled with n as in
-``aggregation``), transmission ranges ``R_j ~ U(transmission_range)`` (or
+``aggregation``), transmission ranges ``R_j ~ U(transmission_range)`` (default
+``(2r/3, 4r/3)``, so the start looks the same at every visibility radius r; or
 ``transmission_ranges``), link weights ``a_ij ~ U(weight_range)`` per ordered pair, shadowing
 ``N(0, shadowing_std_db²)`` per ordered pair (``path_loss``) and measurements
 ``U(measurement_range)`` (``target="measurement"``), all resampled until the communication
@@ -117,7 +119,8 @@ to False here), plus (see :class:`RendezvousParams`)
 
 * ``target="positions"``, ``measurement_dim=1``, ``measurement_range=(0, 10)``,
   ``measurements=None``: what is averaged;
-* ``comm_topology="fixed"``, ``link_model="range"``, ``transmission_range=(2, 4)``,
+* ``comm_topology="fixed"``, ``link_model="range"``, ``transmission_range=None``
+  (``(2r/3, 4r/3)``: (2, 4) at the default r = 3),
   ``transmission_ranges=None``, ``shadowing_std_db=4``, ``path_loss_exponent=3``,
   ``weight_range=(0.1, 1)``, ``adjacency=None``, ``packet_loss=0``,
   ``require_strongly_connected=True``: the communication digraph;
@@ -128,7 +131,8 @@ to False here), plus (see :class:`RendezvousParams`)
   Chapter 5 estimators assume synchronous rounds (D = 0); see :mod:`baselines.rendezvous`
   for what delay does to them;
 * ``message_size=None`` (3n + 2m + 1), ``message_bound=1e6``, ``max_in_neighbors=None``
-  (n - 1), ``position_bound=1e3``: the message channel and the observation bounds.
+  (n - 1), ``position_bound=None`` (``max(1e3, 100 · init spread)``): the message channel
+  and the observation bounds.
 
 Version history
 ---------------
@@ -141,7 +145,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
@@ -159,9 +163,6 @@ __all__ = [
     "TARGETS",
     "Rendezvous",
     "RendezvousParams",
-    "consensus_message_size",
-    "link_uniforms",
-    "strongly_connected",
 ]
 
 TARGETS = ("positions", "measurement")
@@ -171,26 +172,18 @@ LINK_MODELS = ("range", "path_loss")
 #: upper bound of the ``round`` observation (float32 holds every integer up to 2^24)
 ROUND_CAP = float(2**24)
 
-# Path-loss constants. Robot j's transmit power is set so that its nominal range is R_j, so
-# the reference loss and the sensitivity cancel out; only the exponent and the shadowing
-# matter. Distances below the reference distance are clamped to it (comm.rssi).
-_REFERENCE_LOSS_DB = 40.0
-_SENSITIVITY_DBM = -85.0
-_REFERENCE_DISTANCE = 0.1
 _FLOAT32_SAFE = 1e30
 _FLOAT32_TINY = float(np.finfo(np.float32).tiny)
 #: smallest distance normalisation ℓ (``target="positions"``) that keeps the rewards finite
 _MIN_SCALE = 1e-9
 
 
-def consensus_message_size(n_agents: int, value_dim: int) -> int:
-    """Message length the ``consensus_rendezvous`` baseline needs: ``3n + 2m + 1``.
-
-    Layout ``[z_hi (n) | z_lo (n) | x_hi (m) | x_lo (m) | sigma (n) | flag (1)]``: the
-    left-eigenvector estimate z_i and the consensus value x_i as float32 (hi, lo) pairs, the
-    boolean support sigma_i and the flag of the verification (spec §7.3-§7.5).
-    """
-    return 3 * int(n_agents) + 2 * int(value_dim) + 1
+def _default_transmission_range(visibility_radius: float) -> tuple[float, float]:
+    """``transmission_range=None``: ``(2r/3, 4r/3)``, which straddles the visibility radius r
+    (mean r), so that the start's density of links, like the default ``init_spread``, is the
+    same at every r; ``(2, 4)`` at the default r = 3."""
+    r = visibility_radius
+    return (2.0 * r / 3.0, 4.0 * r / 3.0)
 
 
 def _round32(x: np.ndarray) -> np.ndarray:
@@ -199,58 +192,8 @@ def _round32(x: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# pure kernels
+# validation helpers
 # ---------------------------------------------------------------------------------------------
-def strongly_connected(hears: np.ndarray) -> np.ndarray:
-    """Strong connectivity of a batch of digraphs by repeated squaring, ``(...)`` bool.
-
-    ``hears[..., i, j]`` true iff ``i`` receives from ``j``. With ``R = hears | I``,
-    ``R^k[i, j] > 0`` iff there is a path ``j -> i`` of length ``<= k``; the graph is strongly
-    connected iff ``R^(n-1)`` is all positive (spec §7.4). ``ceil(log2(n-1))`` batched matrix
-    products, no loop over graphs (same answer as :func:`swarm_marl.core.comm.is_strongly_connected`).
-    """
-    hears = np.asarray(hears) != 0
-    n = hears.shape[-1]
-    reach = (hears | np.eye(n, dtype=bool)).astype(np.float32)
-    for _ in range(max(0, math.ceil(math.log2(max(n - 1, 1))))):
-        reach = ((reach @ reach) > 0).astype(np.float32)
-    return np.all(reach > 0, axis=(-2, -1))
-
-
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
-_MIX2 = np.uint64(0x94D049BB133111EB)
-
-
-def _splitmix64(x: np.ndarray) -> np.ndarray:
-    with np.errstate(over="ignore"):
-        x = x + _GOLDEN
-        x = (x ^ (x >> np.uint64(30))) * _MIX1
-        x = (x ^ (x >> np.uint64(27))) * _MIX2
-    return x ^ (x >> np.uint64(31))
-
-
-def link_uniforms(seed: np.ndarray, t: np.ndarray, n: int) -> np.ndarray:
-    """Counter-based uniforms in ``[0, 1)`` per swarm, round and directed link, ``(B, n, n)``.
-
-    ``u[b, i, j] = H(seed_b, t_b, i, j)`` with the splitmix64 mixer, so a step stays a pure
-    function of the state (the per-swarm ``seed`` lives in ``state.extras``) and a batched
-    step draws exactly what the per-swarm steps draw.
-
-    Args:
-        seed: ``(B,)`` uint64 per-swarm seeds.
-        t: ``(B,)`` round indices.
-        n: number of robots.
-    """
-    seed = np.asarray(seed, np.uint64)
-    t = np.asarray(t).astype(np.uint64)
-    with np.errstate(over="ignore"):
-        key = _splitmix64(seed ^ _splitmix64(t))
-        link = np.arange(n * n, dtype=np.uint64).reshape(n, n) * _GOLDEN
-        z = _splitmix64(_splitmix64(key[:, None, None] + link))
-    return (z >> np.uint64(11)).astype(np.float64) * (2.0**-53)
-
-
 def _check_pair(name: str, value: Any, *, positive: bool) -> tuple[float, float]:
     try:
         lo, hi = value
@@ -283,19 +226,23 @@ class RendezvousParams(ScenarioParams):
         measurement_dim: m, length of the measurement vector (>= 1; ``"measurement"`` only).
         measurement_range: (low, high), low < high, inside ±1e30 (float32 observations), of
             the uniform measurements; also the bounds of the ``estimate`` action and of
-            ``own_value`` (spec §8 S6 uses U(0, 10)).
+            ``own_value`` (theory §8 S6 uses U(0, 10)).
         measurements: fixed measurements ``(n,)`` or ``(n, m)`` instead of random draws.
         comm_topology: ``"fixed"`` (graph from the initial positions, A5.1; default) or
             ``"position"`` (recomputed after every step).
         link_model: ``"range"`` (i hears j iff ``||x_i - x_j|| <= R_j``) or ``"path_loss"``
             (log-distance RSSI with per-link shadowing, nominal range R_j).
         transmission_range: (low, high), 0 < low <= high, of the uniform ranges R_j drawn
-            per robot at reset. The default (2, 4) straddles the visibility radius r = 3.
+            per robot at reset. ``None`` (default) gives ``(2r/3, 4r/3)`` for the visibility
+            radius r, which straddles r: (2, 4) at the default r = 3, and the same start,
+            scaled, at any r (the default ``init_spread`` scales with r too). The resolved
+            pair is stored; :meth:`replace` works it out again when only
+            ``visibility_radius`` changes.
         transmission_ranges: fixed ranges ``(n,)`` (each finite and > 0) instead of draws.
         shadowing_std_db: standard deviation of the log-normal shadowing in dB (>= 0).
         path_loss_exponent: path-loss exponent (> 0).
         weight_range: (low, high), 0 < low <= high, of the uniform link weights a_ij drawn
-            per ordered pair at reset (spec §8 S6: U(0.1, 1)); inside [1.2e-38, 1e30] so that
+            per ordered pair at reset (theory §8 S6: U(0.1, 1)); inside [1.2e-38, 1e30] so that
             the float32 rounding keeps them positive and finite.
         adjacency: a fixed weighted adjacency ``(n, n)`` (``A[i, j] > 0`` iff i hears j,
             zero diagonal), e.g. from :func:`swarm_marl.core.comm.ring_with_chords`; overrides
@@ -310,15 +257,18 @@ class RendezvousParams(ScenarioParams):
         require_strongly_connected: resample the start until the communication digraph is
             strongly connected (set False to test the verification on other graphs).
         message_size: S, floats per broadcast message (>= 1); ``None`` gives
-            :func:`consensus_message_size` (3n + 2m + 1, what the baseline needs).
+            :func:`swarm_marl.core.comm.consensus_message_size` (3n + 2m + 1, what the
+            baseline needs).
         message_bound: M, bound of the message actions and observations (> 0, <= 1e30).
-            The corrected consensus value swells while z_ii is small (spec §7.5); on the
+            The corrected consensus value swells while z_ii is small (theory §5.3); on the
             default graphs it stays below ~1e2, the default 1e6 leaves a wide margin.
         max_in_neighbors: K_in message slots (0 <= K_in <= n - 1); ``None`` gives n - 1.
             The observation holds K_in·S ≈ 3n·K_in message floats; for large n lower it to the
             largest in-degree expected (links beyond K_in are lost for that round, which
             breaks the exactness of the baseline if it happens).
-        position_bound: P, bound of the ``position`` observation (> init spread). With
+        position_bound: P, bound of the ``position`` observation (> init spread); ``None``
+            (default) gives ``max(1e3, 100 · init spread)`` (1e3 unless the start is wider
+            than 20 m, e.g. with a large ``visibility_radius``). With
             ``target="positions"`` the normalisation ℓ = init spread·sqrt(d) of the distance
             rewards must be >= 1e-9.
     """
@@ -330,7 +280,7 @@ class RendezvousParams(ScenarioParams):
     measurements: Any = None
     comm_topology: str = "fixed"
     link_model: str = "range"
-    transmission_range: tuple[float, float] = (2.0, 4.0)
+    transmission_range: tuple[float, float] | None = None
     transmission_ranges: Any = None
     shadowing_std_db: float = 4.0
     path_loss_exponent: float = 3.0
@@ -342,7 +292,7 @@ class RendezvousParams(ScenarioParams):
     message_size: int | None = None
     message_bound: float = 1e6
     max_in_neighbors: int | None = None
-    position_bound: float = 1e3
+    position_bound: float | None = None
 
     DEFAULT_REWARD_WEIGHTS = {"distance_to_target": 1.0, "disagreement": 0.5, "effort": 0.05,
                               "collision": 0.0}
@@ -375,6 +325,8 @@ class RendezvousParams(ScenarioParams):
                 raise ValueError(f"measurements must lie inside measurement_range={(lo, hi)}, got "
                                  f"values in [{vals.min():g}, {vals.max():g}]")
             s("measurements", tuple(tuple(float(v) for v in row) for row in _round32(vals)))
+        if self.transmission_range is None:
+            s("transmission_range", self._derived("transmission_range"))
         s("transmission_range", _check_pair("transmission_range", self.transmission_range,
                                             positive=True))
         if self.transmission_ranges is not None:
@@ -412,7 +364,7 @@ class RendezvousParams(ScenarioParams):
             raise ValueError("adjacency is not strongly connected while "
                              "require_strongly_connected=True (set it to False to run on it)")
         if self.message_size is None:
-            s("message_size", consensus_message_size(n, self.value_dim))
+            s("message_size", comm.consensus_message_size(n, self.value_dim))
         else:
             s("message_size", check_int("message_size", self.message_size, low=1))
         s("message_bound", check_real("message_bound", self.message_bound, low=0.0,
@@ -422,6 +374,8 @@ class RendezvousParams(ScenarioParams):
         else:
             s("max_in_neighbors", check_int("max_in_neighbors", self.max_in_neighbors, low=0,
                                             high=max(n - 1, 0)))
+        if self.position_bound is None:
+            s("position_bound", self._derived("position_bound"))
         s("position_bound", check_real("position_bound", self.position_bound, low=0.0,
                                        high=_FLOAT32_SAFE, low_open=True))
         if self.position_bound <= self.spread:
@@ -432,6 +386,32 @@ class RendezvousParams(ScenarioParams):
                              f"{self.value_scale:.4g}, which must be >= {_MIN_SCALE:g}: set "
                              f"init_spread (its default scales with visibility_radius="
                              f"{self.visibility_radius:g})")
+
+    #: fields whose ``None`` default is derived from other fields, and those fields
+    DERIVED: ClassVar[dict[str, tuple[str, ...]]] = {
+        "transmission_range": ("visibility_radius",),
+        "position_bound": ("n_agents", "dim", "visibility_radius", "init_spread"),
+    }
+
+    def _derived(self, name: str) -> Any:
+        """The value a ``None`` of the derived field ``name`` resolves to."""
+        if name == "transmission_range":
+            return _default_transmission_range(self.visibility_radius)
+        return max(1e3, 100.0 * self.spread)
+
+    def is_derived(self, name: str) -> bool:
+        """Whether the field ``name`` holds its derived default (see :data:`DERIVED`)."""
+        return getattr(self, name) == self._derived(name)
+
+    def replace(self, **changes: Any) -> "RendezvousParams":
+        """A copy with some fields changed (validated again); a derived default
+        (``transmission_range``, ``position_bound``) is worked out again when a field it
+        derives from changes (unless it is given too)."""
+        for name, sources in self.DERIVED.items():
+            if name not in changes and any(k in changes for k in sources) and \
+                    self.is_derived(name):
+                changes = dict(changes, **{name: None})
+        return super().replace(**changes)
 
     @property
     def value_dim(self) -> int:
@@ -553,7 +533,7 @@ class Rendezvous(Scenario):
         return {"ranges": ranges, "link_weights": weights, "shadowing": shadowing}
 
     def comm_adjacency(self, pos: np.ndarray, links: Mapping[str, np.ndarray]) -> np.ndarray:
-        """Nominal weighted adjacency ``(B, N, N)`` of the positions ``pos`` (spec §11.6).
+        """Nominal weighted adjacency ``(B, N, N)`` of the positions ``pos`` (theory §11.6).
 
         Args:
             pos: positions ``(B, N, d)``.
@@ -565,13 +545,33 @@ class Rendezvous(Scenario):
         ranges, weights = links["ranges"], links["link_weights"]
         if p.link_model == "range":
             return comm.range_adjacency(pos, ranges, weights)
-        tx = (_SENSITIVITY_DBM + _REFERENCE_LOSS_DB
-              + 10.0 * p.path_loss_exponent * np.log10(ranges / _REFERENCE_DISTANCE))
-        power = comm.rssi(pos, None, tx_power_dbm=tx, path_loss_exponent=p.path_loss_exponent,
-                          reference_loss_db=_REFERENCE_LOSS_DB, shadowing_std_db=0.0,
-                          reference_distance=_REFERENCE_DISTANCE)
-        hears = power + links["shadowing"] >= _SENSITIVITY_DBM
-        return np.where(hears, weights, 0.0)
+        # each sender's power gives it the nominal range R_j; the shadowing drawn at reset
+        # stays with its link for the episode
+        d0 = comm.NEAR_FIELD_DISTANCE
+        tx = comm.tx_power_for_range(ranges, p.path_loss_exponent, reference_distance=d0)
+        return comm.path_loss_adjacency(pos, None, tx_power_dbm=tx,
+                                        path_loss_exponent=p.path_loss_exponent,
+                                        reference_distance=d0, weights=weights,
+                                        shadowing=links["shadowing"])
+
+    def _start_scales(self) -> str:
+        """The ranges and the spread of the start, saying which ones were derived."""
+        p = self.params
+        r = p.visibility_radius
+        if p.transmission_ranges is not None:
+            ranges = f"transmission_ranges in [{min(p.transmission_ranges):.3g}, " \
+                     f"{max(p.transmission_ranges):.3g}]"
+        else:
+            lo, hi = p.transmission_range
+            ranges = f"transmission_range=({lo:.3g}, {hi:.3g})"
+            if p.is_derived("transmission_range"):
+                ranges += f" (derived: 2r/3, 4r/3 for visibility_radius={r:g})"
+        spread = f"init_spread={p.spread:.3g}"
+        if p.init_spread is None:
+            spread += f" (derived from n_agents={p.n_agents}, visibility_radius={r:g})"
+        shadow = (f", shadowing_std_db={p.shadowing_std_db:g}" if p.link_model == "path_loss"
+                  else "")
+        return f"{ranges}, {spread}{shadow}"
 
     def _deterministic_graph(self, positions_given: bool) -> bool:
         p = self.params
@@ -595,7 +595,7 @@ class Rendezvous(Scenario):
         given = (options or {}).get("initial_positions") is not None
         links = self._draw_links(rng, batch)
         adj = self.comm_adjacency(state.pos, links)
-        sc = strongly_connected(adj)
+        sc = comm.is_strongly_connected(adj)
         if p.require_strongly_connected and not sc.all():
             if self._deterministic_graph(given):
                 raise ValueError("the communication digraph of the given start is not strongly "
@@ -613,13 +613,12 @@ class Rendezvous(Scenario):
                 for key, value in fresh.items():
                     links[key][bad] = value
                 adj[bad] = self.comm_adjacency(state.pos[bad], fresh)
-                sc[bad] = strongly_connected(adj[bad])
+                sc[bad] = comm.is_strongly_connected(adj[bad])
             if not sc.all():
                 raise ValueError(
                     f"could not sample a strongly connected communication digraph in "
-                    f"max_init_tries={p.max_init_tries} tries (transmission_range="
-                    f"{p.transmission_range}, init_spread={p.spread:.3g}): raise the ranges, "
-                    "lower init_spread, raise max_init_tries, or set "
+                    f"max_init_tries={p.max_init_tries} tries with {self._start_scales()}: "
+                    "raise the ranges, lower init_spread, raise max_init_tries, or set "
                     "require_strongly_connected=False")
         extras = dict(state.extras)
         extras.update(links)
@@ -662,7 +661,7 @@ class Rendezvous(Scenario):
         if p.comm_topology == "position":
             adj = self.comm_adjacency(new.pos, extras)
             extras["adjacency"] = adj
-            extras["strongly_connected"] = strongly_connected(adj)
+            extras["strongly_connected"] = comm.is_strongly_connected(adj)
         extras["outbox"] = np.zeros_like(extras["outbox"])
         if p.message_delay == 0:
             extras["delivered"] = np.zeros_like(extras["delivered"])
@@ -688,8 +687,8 @@ class Rendezvous(Scenario):
         p = self.params
         delivered = extras["adjacency"] * (alive[..., :, None] & sent[..., None, :])
         if p.packet_loss > 0:
-            u = link_uniforms(extras["link_seed"], t, p.n_agents)
-            delivered = np.where(u >= p.packet_loss, delivered, 0.0)
+            u = comm.link_uniforms(extras["link_seed"], t, p.n_agents)
+            delivered = comm.drop_packets(delivered, None, p.packet_loss, uniforms=u)
         return delivered
 
     def apply_extra_actions(self, state: SwarmState, extra: np.ndarray) -> SwarmState:
