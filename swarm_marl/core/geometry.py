@@ -63,7 +63,7 @@ def barycenter(pos: np.ndarray, alive: np.ndarray | None = None) -> np.ndarray:
         Array of shape ``(..., d)``.
     """
     if alive is None:
-        return pos.mean(axis=-2)
+        return pos.sum(axis=-2) / pos.shape[-2]  # = pos.mean(axis=-2), bit for bit, cheaper
     w = alive.astype(pos.dtype)[..., None]
     count = np.maximum(w.sum(axis=-2), 1.0)
     return (pos * w).sum(axis=-2) / count

@@ -116,7 +116,18 @@ class Interaction:
         """Pair potential ``J(ρ) = J_a(ρ) - J_r(ρ)`` (assumption A2), minimum at δ."""
         rho = np.asarray(rho, dtype=float)
         if self.family == "exponential":
-            return 0.5 * self.a * rho * rho + 0.5 * self.b * self.c * np.exp(-(rho * rho) / self.c)
+            if rho.ndim == 0:
+                return 0.5 * self.a * rho * rho + 0.5 * self.b * self.c * np.exp(-(rho * rho) / self.c)
+            # 0.5·a·ρ² + 0.5·b·c·exp(-ρ²/c), evaluated in place (same operations, same order)
+            sq = rho * rho
+            rep = np.negative(sq)
+            rep /= self.c
+            np.exp(rep, out=rep)
+            rep *= 0.5 * self.b * self.c
+            att = (0.5 * self.a) * rho
+            att *= rho
+            att += rep
+            return att
         r = np.maximum(rho, self.min_distance)
         return 0.5 * self.a * r * r - self.b * np.log(r)
 

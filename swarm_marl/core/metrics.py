@@ -19,7 +19,8 @@ def cohesion_metrics(pos: np.ndarray, alive: np.ndarray | None = None) -> dict[s
     e = deviations(pos, alive)
     r2 = np.einsum("...k,...k->...", e, e)
     if alive is None:
-        return {"radius_max": np.sqrt(r2.max(axis=-1)), "radius_rms": np.sqrt(r2.mean(axis=-1))}
+        return {"radius_max": np.sqrt(r2.max(axis=-1)),
+                "radius_rms": np.sqrt(r2.sum(axis=-1) / r2.shape[-1])}  # = mean, bit for bit
     r2 = r2 * alive
     cnt = np.maximum(alive.sum(axis=-1), 1)
     return {"radius_max": np.sqrt(r2.max(axis=-1)), "radius_rms": np.sqrt(r2.sum(axis=-1) / cnt)}
