@@ -1,0 +1,163 @@
+"""BenchMARL tasks for every scenario, over the native TorchRL env.
+
+``SwarmTask`` is a BenchMARL ``Task`` enum (``AGGREGATION``, ``OBSTACLES``, ``PATH_FOLLOWING``,
+``RENDEZVOUS``) whose ``TaskClass`` (:class:`SwarmTaskClass`) builds
+:func:`swarm_marl.torchrl_env` with the scenario's parameters as the task config::
+
+    from benchmarl.algorithms import MappoConfig
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models import MlpConfig
+    from swarm_marl.envs.benchmarl_tasks import SwarmTask
+
+    task = SwarmTask.AGGREGATION.get_task({"n_agents": 10, "max_cycles": 200})
+    Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
+               model_config=MlpConfig.get_from_yaml(), critic_model_config=MlpConfig.get_from_yaml(),
+               seed=0, config=ExperimentConfig.get_from_yaml()).run()
+
+``get_task()`` without a config (or ``get_from_yaml()`` without a path) gives the scenario's
+defaults; ``get_from_yaml(path)`` reads a YAML file of scenario parameters. Actions are
+continuous (``[-1, 1]``, the velocity command, plus the broadcast message on ``rendezvous``:
+the message is learned like the rest of the action, so the policy learns what to send over the
+directed communication graph).
+
+What the policy sees: ``("agents", "observation")`` only, the robot's local observation.
+Positions and velocities (``("agents", "pos")``, ``("agents", "vel")``) are in the env's output
+but not in the task's observation spec, so an MLP policy never takes them as input; a GNN can
+still build the visibility graph from them (:func:`gnn_config`: ``topology="from_pos"``,
+``position_key="pos"``, ``edge_radius`` = the visibility radius, relative positions as edge
+features, absolute positions excluded from the node features). The reward terms
+(``("agents", "info", <term>)``) are the info spec, logged by BenchMARL, and never stored in
+its replay buffers.
+
+BenchMARL imports torch, torchrl and hydra: this module is imported only by code that asks
+for it (``pip install 'swarm-marl[benchmarl]'``).
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any, Callable
+
+from benchmarl.environments.common import Task, TaskClass
+from torchrl.envs import EnvBase
+
+__all__ = ["SwarmTask", "SwarmTaskClass", "gnn_config"]
+
+#: keys of the env's agent group that are not observations of the robot
+NOT_OBSERVED = ("pos", "vel", "info")
+
+
+class SwarmTaskClass(TaskClass):
+    """A swarm_marl scenario as a BenchMARL task (``self.name`` is the enum member's name)."""
+
+    @property
+    def scenario(self) -> str:
+        """The registered scenario name (``AGGREGATION`` -> ``"aggregation"``)."""
+        return self.name.lower()
+
+    def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None,
+                    device) -> Callable[[], EnvBase]:
+        if not continuous_actions:
+            raise ValueError(f"swarm_marl task {self.name} has continuous actions only; set "
+                             "prefer_continuous_actions=True or use a continuous algorithm")
+        import swarm_marl
+
+        config = copy.deepcopy(dict(self.config))
+        scenario = self.scenario
+        return lambda: swarm_marl.torchrl_env(scenario, num_swarms=num_envs, device=device,
+                                              seed=seed, **config)
+
+    def supports_continuous_actions(self) -> bool:
+        return True
+
+    def supports_discrete_actions(self) -> bool:
+        return False
+
+    def has_render(self, env: EnvBase) -> bool:
+        return True
+
+    def max_steps(self, env: EnvBase) -> int:
+        return int(env.max_cycles)
+
+    def group_map(self, env: EnvBase) -> dict[str, list[str]]:
+        return env.group_map
+
+    def observation_spec(self, env: EnvBase):
+        spec = env.full_observation_spec_unbatched.clone()
+        for key in list(spec.keys()):
+            if key not in self.group_map(env):
+                del spec[key]  # swarm metrics: not an input to any policy
+        for group in self.group_map(env):
+            for key in NOT_OBSERVED:
+                if key in spec[group].keys():
+                    del spec[(group, key)]
+        return spec
+
+    def info_spec(self, env: EnvBase):
+        spec = env.full_observation_spec_unbatched.clone()
+        for key in list(spec.keys()):
+            if key not in self.group_map(env):
+                del spec[key]
+        for group in self.group_map(env):
+            for key in list(spec[group].keys()):
+                if key != "info":
+                    del spec[(group, key)]
+        return spec
+
+    def state_spec(self, env: EnvBase):
+        return None
+
+    def action_mask_spec(self, env: EnvBase):
+        return None
+
+    def action_spec(self, env: EnvBase):
+        return env.full_action_spec_unbatched
+
+    @staticmethod
+    def env_name() -> str:
+        return "swarm_marl"
+
+
+class SwarmTask(Task):
+    """The four scenarios as BenchMARL tasks (config: the scenario's parameters)."""
+
+    AGGREGATION = None
+    OBSTACLES = None
+    PATH_FOLLOWING = None
+    RENDEZVOUS = None
+
+    @staticmethod
+    def associated_class():
+        return SwarmTaskClass
+
+    def get_task(self, config: dict[str, Any] | None = None) -> TaskClass:
+        """The task with ``config`` as its scenario parameters (``None``: the defaults)."""
+        return self.associated_class()(name=self.name, config=dict(config or {}))
+
+    def get_from_yaml(self, path: str | None = None) -> TaskClass:
+        """The task with the scenario parameters in the YAML file ``path`` (``None``: defaults)."""
+        if path is None:
+            return self.get_task({})
+        from benchmarl.utils import _read_yaml_config
+
+        return self.get_task(_read_yaml_config(str(Path(path).resolve())))
+
+
+def gnn_config(visibility_radius: float, dim: int = 2, **overrides: Any):
+    """BenchMARL's ``GnnConfig`` for a decentralized GNN policy on the visibility graph.
+
+    Edges join robots within ``visibility_radius`` (built from ``("agents", "pos")`` at every
+    forward pass), edge features are the relative positions (and their norm), and the absolute
+    positions are kept out of the node features, so every robot's output depends only on what
+    it and its visible neighbours observe.
+    """
+    from benchmarl.models import GnnConfig
+    from torch_geometric.nn.conv import GraphConv
+
+    kw = dict(topology="from_pos", self_loops=False, gnn_class=GraphConv,
+              gnn_kwargs={"aggr": "add"}, position_key="pos", pos_features=dim,
+              velocity_key=None, vel_features=0, exclude_pos_from_node_features=True,
+              edge_radius=float(visibility_radius))
+    kw.update(overrides)
+    return GnnConfig(**kw)
