@@ -1,5 +1,7 @@
 """The compiled perception kernels equal the dense numpy reference path exactly."""
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -8,14 +10,15 @@ from hypothesis import strategies as st
 import swarm_marl
 from swarm_marl.core import accel
 from swarm_marl.core.context import LocalGraph
+from swarm_marl.core.faults import FieldOfView, field_of_view_mask
 from swarm_marl.core.metrics import collision_pairs, min_pairwise_distance
+from swarm_marl.scenarios import make_scenario
 
 pytestmark = pytest.mark.skipif(not accel.AVAILABLE, reason="numba (the 'fast' extra) not installed")
 
 
-def reference(pos, alive, r, k, cd):
-    with accel.use_backend("numpy"):
-        g = LocalGraph(pos, alive, r, k, collision_distance=cd)
+def reference(pos, alive, r, k, cd, visible=None):
+    g = LocalGraph(pos, alive, r, k, visible, collision_distance=cd, backend="numpy")
     assert not g.compiled
     return {"nb_idx": g.nb_idx, "nb_mask": g.nb_mask, "nb_dist": g.nb_dist, "degree": g.degree,
             "components": g.components, "labels": g.component_labels,
@@ -61,9 +64,8 @@ def test_sparse_lambda2_on_large_swarm_matches_dense():
     n = 600
     pos = rng.uniform(-12, 12, (1, n, 2))
     alive = np.ones((1, n), bool)
-    g = LocalGraph(pos, alive, 3.0, 8)
-    with accel.use_backend("numpy"):
-        ref = LocalGraph(pos, alive, 3.0, 8)
+    g = LocalGraph(pos, alive, 3.0, 8, backend="numba")
+    ref = LocalGraph(pos, alive, 3.0, 8, backend="numpy")
     assert g.compiled and not ref.compiled
     if int(ref.components[0]) == 1:
         dense = np.linalg.eigvalsh(np.diag(ref.adj[0].sum(1)) - ref.adj[0].astype(float))[1]
@@ -74,10 +76,28 @@ def test_sparse_lambda2_on_large_swarm_matches_dense():
     np.testing.assert_array_equal(algebraic_connectivity(ref.adj, comps) > 0, comps == 1)
 
 
+#: every fault option, alone and together (the rollouts compared on both backends)
+FAULT_OPTIONS = {
+    "none": None,
+    "stop": {"failure_rate": 0.05},
+    "drift": {"failure_rate": 0.05, "failure_mode": "drift"},
+    "position_noise": {"position_noise": 0.1},
+    "range_noise": {"range_noise_db": 6.0},
+    "field_of_view": {"field_of_view": 1.0},
+    "actuation_noise": {"actuation_noise": 0.3},
+    "dead_band": {"min_speed": 0.4},
+    "all": {"failure_rate": 0.03, "failure_mode": "drift", "position_noise": 0.05,
+            "range_noise_db": 3.0, "field_of_view": 2.0, "actuation_noise": 0.2, "min_speed": 0.1},
+}
+
+
+@pytest.mark.parametrize("faults", ["none", "all"])
 @pytest.mark.parametrize("name", swarm_marl.scenario_names())
-def test_env_trajectories_identical_on_both_backends(name):
-    def run():
-        env = swarm_marl.parallel_env(name, n_agents=12, max_cycles=80)
+def test_env_trajectories_identical_on_both_backends(name, faults):
+    def run(backend):
+        env = swarm_marl.parallel_env(name, n_agents=12, max_cycles=80, backend=backend,
+                                      faults=FAULT_OPTIONS[faults])
+        assert env.scenario.backend == backend
         obs, _ = env.reset(seed=5)
         space = env.action_space("agent_0")
         space.seed(5)
@@ -87,13 +107,121 @@ def test_env_trajectories_identical_on_both_backends(name):
             out.append(step)
         return out, env.positions
 
-    fast, pos_fast = run()
-    with accel.use_backend("numpy"):
-        slow, pos_slow = run()
+    fast, pos_fast = run("numba")
+    slow, pos_slow = run("numpy")
     np.testing.assert_array_equal(pos_fast, pos_slow)
     from gymnasium.utils.env_checker import data_equivalence
 
     assert data_equivalence(fast, slow)
+
+
+@pytest.mark.parametrize("faults", sorted(FAULT_OPTIONS))
+@pytest.mark.parametrize("name", swarm_marl.scenario_names())
+def test_batched_steps_identical_on_both_backends(name, faults):
+    """``Scenario.step`` on 3 swarms: states, packed observations, rewards, terms, metrics and
+    graphs bit for bit, for each fault option."""
+    dims = (2,) if name == "path_following" else (2, 3)
+    for d in dims:
+        runs = []
+        for backend in ("numba", "numpy"):
+            sc = make_scenario(name, n_agents=8, dim=d, max_cycles=100, backend=backend,
+                               faults=FAULT_OPTIONS[faults])
+            rng, act_rng = np.random.default_rng(0), np.random.default_rng(1)
+            state, graph, obs = sc.reset(rng, 3)
+            assert graph.compiled == (backend == "numba")
+            out = [obs.flat]
+            lo, hi = sc.action_bounds()
+            for _ in range(25):
+                res = sc.step(state, act_rng.uniform(lo, hi, (3, 8, sc.action_size)), rng)
+                state = res.state
+                assert type(res.obs).__name__ == "ObsFields" and res.obs.flat.dtype == np.float32
+                out += [state.pos, state.vel, state.alive, res.obs.flat, res.reward,
+                        res.terminated, res.saturated, res.graph.nb_idx, res.graph.degree,
+                        *res.terms.values(), *res.metrics.values(), *state.extras.values()]
+            runs.append(out)
+        assert len(runs[0]) == len(runs[1])
+        for a, b in zip(*runs, strict=True):
+            np.testing.assert_array_equal(a, b)
+            assert a.dtype == b.dtype
+
+
+def fov_reference(pos, alive, r, k, cd, heading, width):
+    """The dense path with an explicit cone mask, the same one the compiled kernel tests."""
+    return reference(pos, alive, r, k, cd, field_of_view_mask(pos, heading, width))
+
+
+def random_headings(rng, b, n, d):
+    h = rng.normal(size=(b, n, d))
+    return h / np.linalg.norm(h, axis=-1, keepdims=True)
+
+
+@settings(max_examples=50, deadline=None, derandomize=True, database=None)
+@given(b=st.integers(1, 3), n=st.integers(1, 40), d=st.sampled_from([2, 3]),
+       k_frac=st.floats(0, 1), grid=st.booleans(), dead=st.floats(0, 0.5),
+       width=st.sampled_from([1e-6, 0.5, 1.0, math.pi / 2, math.pi, 4.0, 2 * math.pi - 1e-9]),
+       axis_headings=st.booleans(), seed=st.integers(0, 2**31 - 1))
+def test_field_of_view_in_the_compiled_kernel_equals_reference(b, n, d, k_frac, grid, dead, width,
+                                                               axis_headings, seed):
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-5, 5, (b, n, d))
+    if grid:  # lattice: robots exactly on a cone's edge (width π/2, π) and distance ties
+        pos = np.round(pos)
+    alive = rng.random((b, n)) >= dead
+    if axis_headings:  # e_1 (the heading at reset) and other axis directions
+        heading = np.eye(d)[rng.integers(0, d, (b, n))] * rng.choice([-1.0, 1.0], (b, n, 1))
+    else:
+        heading = random_headings(rng, b, n, d)
+    k = int(round(k_frac * (n - 1)))
+    fov = FieldOfView(heading, width)
+    ref = fov_reference(pos, alive, 2.0, k, 0.5, heading, width)
+    for cells in (False, True):
+        out = accel.perceive(pos, alive, 2.0, k, 0.5, cells=cells, heading=heading,
+                             cos_min=fov.cos_min)
+        assert_same(out, ref)
+    # through LocalGraph: the compiled path is kept, and its lazy `sensed` is the reference's
+    g = LocalGraph(pos, alive, 2.0, k, fov, collision_distance=0.5, backend="numba")
+    slow = LocalGraph(pos, alive, 2.0, k, fov, collision_distance=0.5, backend="numpy")
+    assert g.compiled and not slow.compiled
+    assert_same({"nb_idx": g.nb_idx, "nb_mask": g.nb_mask, "nb_dist": g.nb_dist,
+                 "degree": g.degree, "components": g.components, "labels": g.component_labels,
+                 "min_distance": g.min_distance, "collisions": g.collisions}, ref)
+    np.testing.assert_array_equal(g.sensed, slow.sensed)
+    np.testing.assert_array_equal(g.adj, slow.adj)  # the true, symmetric graph
+    np.testing.assert_array_equal(g.degree, g.sensed.sum(-1))
+
+
+def test_field_of_view_on_a_large_swarm_cell_list_equals_reference():
+    rng = np.random.default_rng(4)
+    n = 1500
+    pos = rng.uniform(-30, 30, (1, n, 2))
+    pos[0, 9] = pos[0, 4]  # coincident robots
+    alive = rng.random((1, n)) > 0.02
+    heading = random_headings(rng, 1, n, 2)
+    fov = FieldOfView(heading, 1.5)
+    out = accel.perceive(pos, alive, 3.0, 16, 0.3, cells=True, heading=heading,
+                         cos_min=fov.cos_min)
+    assert_same(out, fov_reference(pos, alive, 3.0, 16, 0.3, heading, 1.5))
+    assert not np.array_equal(out["degree"], accel.perceive(pos, alive, 3.0, 16, 0.3)["degree"])
+
+
+def test_full_cone_changes_nothing():
+    rng = np.random.default_rng(5)
+    pos = rng.uniform(-4, 4, (2, 30, 3))
+    alive = np.ones((2, 30), bool)
+    heading = random_headings(rng, 2, 30, 3)
+    assert_same(accel.perceive(pos, alive, 2.0, 6, 0.5, heading=heading,
+                               cos_min=FieldOfView(heading, 2 * math.pi).cos_min),
+                accel.perceive(pos, alive, 2.0, 6, 0.5))
+
+
+def test_a_dense_visible_mask_takes_the_numpy_path():
+    rng = np.random.default_rng(6)
+    pos = rng.uniform(-3, 3, (1, 10, 2))
+    alive = np.ones((1, 10), bool)
+    mask = rng.random((1, 10, 10)) < 0.5
+    g = LocalGraph(pos, alive, 2.0, 4, mask, backend="numba")
+    assert not g.compiled
+    np.testing.assert_array_equal(g.degree, (g.adj & mask).sum(-1))
 
 
 def test_min_distance_beyond_the_radius_on_the_cell_list():

@@ -6,8 +6,19 @@ import numpy as np
 import pytest
 
 import swarm_marl
-from swarm_marl.core.faults import FaultModel, apply_actuation, perturb_relative, sample_failures
-from swarm_marl.scenarios import make_scenario
+from swarm_marl.core.faults import (
+    FAULT_STATE_KEY,
+    FaultLayer,
+    FaultModel,
+    FaultState,
+    FieldOfView,
+    NoFaults,
+    apply_actuation,
+    perturb_relative,
+    sample_failures,
+)
+from swarm_marl.envs.batched import BatchedSwarmEnv, concat_states
+from swarm_marl.scenarios import SwarmState, make_scenario
 
 
 def rollout(n=8, steps=40, seed=0, **kw):
@@ -159,3 +170,105 @@ def test_stochastic_faults_need_rng_in_pure_step():
 def test_invalid_fault_options_raise_naming_parameter(bad):
     with pytest.raises(ValueError, match="faults"):
         swarm_marl.parallel_env("aggregation", n_agents=4, faults=bad)
+
+
+# ------------------------------------------------------------------- the fault layer
+
+
+def test_scenario_without_faults_gets_the_no_op_layer():
+    for faults in (None, {}, FaultModel()):
+        sc = make_scenario("aggregation", n_agents=4, faults=faults)
+        assert type(sc.faults) is NoFaults
+        state, _, _ = sc.reset(np.random.default_rng(0), 2)
+        assert FAULT_STATE_KEY not in state.extras
+    layer = NoFaults()
+    state = SwarmState(np.zeros((1, 3, 2)), np.zeros((1, 3, 2)), np.array([[True, False, True]]),
+                       np.zeros(1, np.int64))
+    vel = np.ones((1, 3, 2))
+    same, applied = layer.before_dynamics(state, vel, None)
+    assert same is state
+    np.testing.assert_array_equal(applied, [[[1, 1], [0, 0], [1, 1]]])  # not alive: no motion
+    assert layer.after_dynamics(state, same, applied) is same
+    assert layer.visibility(state) is None and layer.exact_sensing
+    rel = np.ones((1, 3, 2, 2))
+    assert layer.sensing(rel, np.ones((1, 3, 2), bool), None) is rel
+    assert layer.initial_extras(1, 3, 2) == {}
+
+
+def test_fault_state_is_one_typed_extras_entry():
+    sc = make_scenario("aggregation", n_agents=5, faults={"field_of_view": 2.0})
+    assert isinstance(sc.faults, FaultLayer)
+    state, _, _ = sc.reset(np.random.default_rng(0), 3)
+    assert list(state.extras) == [FAULT_STATE_KEY]
+    assert state.extras[FAULT_STATE_KEY].shape == (3, 5, 2, 2)
+    fs = FaultState.read(state.extras)
+    np.testing.assert_array_equal(fs.heading, np.broadcast_to([1.0, 0.0], (3, 5, 2)))
+    np.testing.assert_array_equal(fs.drift_vel, 0.0)
+    assert FaultState.read({}) is None
+    back = FaultState.read(fs.write({"goal": np.zeros(3)}))
+    np.testing.assert_array_equal(back.heading, fs.heading)
+    # copy / select / assign / concat carry it like any other entry
+    sub = state.select([0, 2])
+    np.testing.assert_array_equal(FaultState.read(sub.extras).heading, fs.heading[[0, 2]])
+    both = concat_states([sub, state.select(slice(1, 2))])
+    assert both.extras[FAULT_STATE_KEY].shape == (3, 5, 2, 2)
+
+
+def test_heading_follows_the_last_motion_and_steers_the_field_of_view():
+    # robot 0 at the origin, robot 1 at +x, robot 2 at +y; a cone of width π/2
+    start = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    sc = make_scenario("aggregation", n_agents=3, connected_start=False,
+                       faults={"field_of_view": math.pi / 2})
+    rng = np.random.default_rng(0)
+    state, graph, _ = sc.reset(rng, 1, {"initial_positions": start})
+    assert graph.nb_idx[0, 0, 0] == 1 and graph.degree[0, 0] == 1  # heading e_1: sees robot 1
+    act = np.zeros((1, 3, 2))
+    act[0, 0] = [0.0, 1e-9]  # robot 0 turns to +y (barely moving)
+    res = sc.step(state, act, rng)
+    np.testing.assert_allclose(FaultState.read(res.state.extras).heading[0, 0], [0.0, 1.0])
+    assert res.graph.nb_idx[0, 0, 0] == 2 and res.graph.degree[0, 0] == 1
+    # a robot that does not move keeps its heading
+    res2 = sc.step(res.state, np.zeros((1, 3, 2)), rng)
+    np.testing.assert_array_equal(FaultState.read(res2.state.extras).heading,
+                                  FaultState.read(res.state.extras).heading)
+    assert isinstance(sc.faults.visibility(res2.state), FieldOfView)
+    # the proximity graph stays the true one
+    assert res2.graph.components[0] == 1
+
+
+def test_drift_velocity_is_drawn_once_and_kept():
+    sc = make_scenario("aggregation", n_agents=4, faults={
+        "failure_times": [1, -1, -1, -1], "failure_mode": "drift", "drift_speed": 0.5})
+    rng = np.random.default_rng(0)
+    state, _, _ = sc.reset(rng, 2)
+    drifts = []
+    for _ in range(5):
+        state = sc.step(state, np.zeros((2, 4, 2)), rng).state
+        drifts.append(FaultState.read(state.extras).drift_vel)
+    assert not np.any(drifts[0])  # nobody failed yet
+    d = drifts[1]
+    np.testing.assert_allclose(np.linalg.norm(d[:, 0], axis=-1), 0.5 * sc.params.max_speed)
+    assert not np.any(d[:, 1:])
+    for later in drifts[2:]:
+        np.testing.assert_array_equal(later, d)
+    np.testing.assert_array_equal(state.vel[:, 0], d[:, 0])  # a failed robot moves at its drift
+
+
+def test_fault_state_survives_per_swarm_resets_and_auto_reset():
+    env = BatchedSwarmEnv("aggregation", num_swarms=3, seed=1, n_agents=4, max_cycles=3,
+                          faults={"field_of_view": 1.0, "failure_rate": 0.2,
+                                  "failure_mode": "drift"})
+    env.reset()
+    assert env.state.extras[FAULT_STATE_KEY].shape == (3, 4, 2, 2)
+    act = np.full((3, 4, 2), 0.5)
+    for _ in range(7):  # two auto-resets
+        env.step(act)
+        fs = FaultState.read(env.state.extras)
+        np.testing.assert_allclose(np.linalg.norm(fs.heading, axis=-1), 1.0)
+    fs, alive = FaultState.read(env.state.extras), env.state.alive
+    assert env.state.t.max() < 7  # reset on the way
+    np.testing.assert_allclose(fs.heading[alive], np.broadcast_to([1.0, 1.0], (alive.sum(), 2))
+                               / math.sqrt(2.0), rtol=1e-15)
+    drift = fs.drift_vel[~alive]  # failed robots drift: their heading is their drift's direction
+    np.testing.assert_allclose(fs.heading[~alive],
+                               drift / np.linalg.norm(drift, axis=-1, keepdims=True), rtol=1e-12)

@@ -23,7 +23,6 @@ from hypothesis import strategies as st
 
 import swarm_marl
 from baselines.rendezvous import ConsensusRendezvous
-from swarm_marl.core import accel
 from swarm_marl.scenarios import make_scenario
 
 pytestmark = [pytest.mark.filterwarnings("ignore:actions outside the action space"),
@@ -371,7 +370,8 @@ CONFIGS = st.fixed_dictionaries({
 def _make_env(cfg):
     kw = dict(n_agents=cfg["n_agents"], dim=cfg["dim"], saturation=cfg["saturation"],
               interaction=cfg["interaction"], faults=cfg["faults"] if cfg["use_faults"] else None,
-              obs_mode=cfg["obs_mode"], max_cycles=cfg["max_cycles"])
+              obs_mode=cfg["obs_mode"], max_cycles=cfg["max_cycles"],
+              backend=cfg.get("backend", "auto"))
     if cfg["scenario"] == "rendezvous":
         kw.update(cfg["rendezvous"])
         kw["message_delay"] = min(kw["message_delay"], cfg["max_cycles"] - 1)
@@ -477,9 +477,9 @@ def test_random_configurations_stay_finite_and_inside_their_spaces(cfg):
 @settings(max_examples=12, deadline=None, derandomize=True, database=None)
 @given(cfg=CONFIGS)
 def test_random_configurations_on_the_numpy_backend(cfg):
-    with accel.use_backend("numpy"), warnings.catch_warnings():
+    with warnings.catch_warnings():
         warnings.filterwarnings("ignore", "actions outside the action space")
-        _check_episode(cfg)
+        _check_episode({**cfg, "backend": "numpy"})
 
 
 @pytest.mark.parametrize("scenario", swarm_marl.scenario_names())

@@ -14,6 +14,7 @@ import pytest
 import swarm_marl
 from swarm_marl.core import (
     Interaction,
+    accel,
     connected_components,
     pairwise_distances,
     proximity_adjacency,
@@ -27,6 +28,7 @@ from swarm_marl.scenarios import (
     get_scenario,
     make_scenario,
 )
+from swarm_marl.scenarios.base import ObsFields
 
 NAMES = swarm_marl.scenario_names()
 N = 6
@@ -305,6 +307,8 @@ INVALID = [
     (dict(connected_start="yes"), "connected_start"),
     (dict(max_init_tries=0), "max_init_tries"),
     (dict(compute_lambda2=1), "compute_lambda2"),
+    (dict(backend="torch"), "backend"),
+    (dict(backend=None), "backend"),
 ]
 
 
@@ -370,3 +374,59 @@ def test_replace_n_agents_keeps_default_neighbor_slots():
     assert p.replace(n_agents=3).max_neighbors == 2
     sc = make_scenario("aggregation")
     assert type(sc)(sc.params, n_agents=3).params.max_neighbors == 2
+
+
+# ------------------------------------------------------------------- backend choice
+
+
+def test_backend_is_resolved_once_per_scenario(monkeypatch):
+    monkeypatch.delenv(accel.BACKEND_ENV, raising=False)
+    auto = "numba" if accel.AVAILABLE else "numpy"
+    assert make_scenario("aggregation").backend == auto
+    assert make_scenario("aggregation").params.backend == "auto"  # the choice, not its result
+    assert make_scenario("aggregation", backend="numpy").backend == "numpy"
+    env = swarm_marl.parallel_env("aggregation", n_agents=4, backend="numpy")
+    assert env.scenario.backend == "numpy"
+    env.reset(seed=0)
+    assert not env.engine.graph.compiled
+    # the environment variable overrides what "auto" picks, not an explicit choice
+    monkeypatch.setenv(accel.BACKEND_ENV, "numpy")
+    assert make_scenario("aggregation").backend == "numpy"
+    if accel.AVAILABLE:
+        assert make_scenario("aggregation", backend="numba").backend == "numba"
+    monkeypatch.setenv(accel.BACKEND_ENV, "fortran")
+    with pytest.raises(ValueError, match=accel.BACKEND_ENV):
+        make_scenario("aggregation")
+
+
+def test_numba_backend_without_numba_fails_naming_the_parameter_and_extra(monkeypatch):
+    monkeypatch.delenv(accel.BACKEND_ENV, raising=False)
+    monkeypatch.setattr(accel, "AVAILABLE", False)
+    with pytest.raises(ImportError, match=r"backend='numba'.*'fast' extra"):
+        make_scenario("aggregation", backend="numba")
+    with pytest.raises(ImportError, match="backend='numba'"):
+        swarm_marl.parallel_env("aggregation", backend="numba")
+    assert make_scenario("aggregation").backend == "numpy"  # "auto" falls back
+    monkeypatch.setenv(accel.BACKEND_ENV, "numba")
+    with pytest.raises(ImportError, match=accel.BACKEND_ENV):
+        make_scenario("aggregation")
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+@pytest.mark.parametrize("faults", [None, {"position_noise": 0.1}])
+@pytest.mark.parametrize("name", NAMES)
+def test_observe_returns_packed_obs_fields_on_both_backends(name, backend, faults):
+    if backend == "numba" and not accel.AVAILABLE:
+        pytest.skip("numba (the 'fast' extra) not installed")
+    sc = make_scenario(name, n_agents=N, backend=backend, faults=faults)
+    rng = np.random.default_rng(0)
+    state, graph, obs = sc.reset(rng, 2)
+    res = sc.step(state, np.full((2, N, sc.action_size), 0.3), rng)
+    lay = sc.layout
+    for o in (obs, res.obs, sc.observe(res.state, res.graph, rng)):
+        assert isinstance(o, ObsFields) and list(o) == [f.name for f in lay.fields]
+        assert o.flat.shape == (2, N, lay.size) and o.flat.dtype == np.float32
+        assert lay.flatten(o) is o.flat
+        for name_, view in o.items():
+            assert np.shares_memory(view, o.flat), name_
+            np.testing.assert_array_equal(view, lay.unflatten(o.flat)[name_])

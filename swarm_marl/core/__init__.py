@@ -5,6 +5,7 @@ over leading batch axes, so one call serves one swarm or thousands.
 """
 
 from swarm_marl.core.context import LocalGraph
+from swarm_marl.core.faults import FaultLayer, FaultModel, FaultState, FieldOfView, NoFaults
 from swarm_marl.core.geometry import barycenter, deviations, pairwise_displacements, pairwise_distances
 from swarm_marl.core.graphs import (
     algebraic_connectivity,
@@ -28,8 +29,13 @@ from swarm_marl.core.saturation import (
 __all__ = [
     "FAMILIES",
     "SATURATIONS",
+    "FaultLayer",
+    "FaultModel",
+    "FaultState",
+    "FieldOfView",
     "Interaction",
     "LocalGraph",
+    "NoFaults",
     "ObstacleSet",
     "algebraic_connectivity",
     "barycenter",

@@ -4,7 +4,11 @@
 what the numpy reference path (:mod:`swarm_marl.core.neighbors`, :mod:`~swarm_marl.core.graphs`,
 :mod:`~swarm_marl.core.metrics`) computes from the dense distance matrix: the K nearest visible
 neighbours (sorted by distance, ties by index), degrees, connected components (lowest member
-index as label), the minimum pairwise distance and the number of colliding pairs. Distances are
+index as label), the minimum pairwise distance and the number of colliding pairs. With a field of
+view (a heading per robot and the cosine of the cone's half-width) each robot's neighbour slots
+and degree hold only the robots inside its cone, exactly as
+:func:`swarm_marl.core.faults.field_of_view_mask` defines it; components, minimum distance and
+collisions stay those of the true, symmetric proximity graph. Distances are
 evaluated with the same floating-point operations as :func:`~swarm_marl.core.geometry.pairwise_distances`
 (``Σ_m (x_im - x_jm)²`` in coordinate order, then ``sqrt``), so results are bit-identical; the
 tests compare both paths.
@@ -15,7 +19,11 @@ are O(N·K) instead of O(N²). When no pair is within r (a fully fragmented swar
 closest pair may sit in cells that are not neighbours; the minimum distance is then completed by
 a sweep along the widest axis, so it is exact in every case.
 
-Set the environment variable ``SWARM_MARL_BACKEND=numpy`` to force the reference path.
+Which path runs is chosen once per scenario, by its ``backend`` parameter, and resolved by
+:func:`resolve_backend`: ``"numba"`` (these kernels), ``"numpy"`` (the reference) or ``"auto"``
+(numba when installed). The environment variable ``SWARM_MARL_BACKEND`` (``numpy``, ``numba``
+or ``auto``) overrides what ``"auto"`` picks, e.g. ``SWARM_MARL_BACKEND=numpy`` forces the
+reference path for every scenario left at the default.
 """
 
 from __future__ import annotations
@@ -24,9 +32,8 @@ import os
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "enabled", "use_backend", "perceive", "gather_relative", "fill_common_obs",
-           "edges",
-           "CELL_LIST_MIN_N"]
+__all__ = ["AVAILABLE", "BACKENDS", "BACKEND_ENV", "resolve_backend", "perceive",
+           "gather_relative", "fill_common_obs", "edges", "CELL_LIST_MIN_N"]
 
 #: swarms with at least this many robots use the cell list
 CELL_LIST_MIN_N = 512
@@ -43,32 +50,41 @@ except ImportError:  # pragma: no cover - exercised when the extra is missing
     AVAILABLE = False
 
 
-_BACKEND = os.environ.get("SWARM_MARL_BACKEND", "auto")
-if _BACKEND not in ("auto", "numpy"):
-    raise ValueError(f"SWARM_MARL_BACKEND must be 'auto' or 'numpy', got {_BACKEND!r}")
+#: the values of a scenario's ``backend`` parameter
+BACKENDS = ("auto", "numba", "numpy")
+
+#: environment variable overriding what ``backend="auto"`` resolves to
+BACKEND_ENV = "SWARM_MARL_BACKEND"
 
 
-def enabled() -> bool:
-    """True when the compiled kernels are installed and the backend is not forced to numpy."""
-    return AVAILABLE and _BACKEND != "numpy"
+def resolve_backend(backend: str = "auto", name: str = "backend") -> str:
+    """The perception path a ``backend`` choice stands for: ``"numba"`` or ``"numpy"``.
 
+    Args:
+        backend: ``"numba"`` (the compiled kernels, the ``fast`` extra), ``"numpy"`` (the dense
+            reference path) or ``"auto"``: what :data:`BACKEND_ENV` says if it is set, else
+            numba when it is installed.
+        name: the parameter named in error messages.
 
-class use_backend:  # noqa: N801 - used as a function-like context manager
-    """Context manager selecting the backend: ``with use_backend("numpy"): ...``."""
-
-    def __init__(self, name: str) -> None:
-        if name not in ("auto", "numpy"):
-            raise ValueError(f"backend must be 'auto' or 'numpy', got {name!r}")
-        self.name = name
-
-    def __enter__(self):
-        global _BACKEND
-        self.prev, _BACKEND = _BACKEND, self.name
-        return self
-
-    def __exit__(self, *exc) -> None:
-        global _BACKEND
-        _BACKEND = self.prev
+    Raises:
+        ValueError: an unknown choice (or value of :data:`BACKEND_ENV`).
+        ImportError: ``"numba"`` asked for (here or through :data:`BACKEND_ENV`) without numba.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"{name} must be one of {list(BACKENDS)}, got {backend!r}")
+    if backend == "auto":
+        env = os.environ.get(BACKEND_ENV, "auto") or "auto"
+        if env not in BACKENDS:
+            raise ValueError(f"the environment variable {BACKEND_ENV} must be one of "
+                             f"{list(BACKENDS)}, got {env!r}")
+        if env == "auto":
+            return "numba" if AVAILABLE else "numpy"
+        backend, name = env, f"the environment variable {BACKEND_ENV}"
+    if backend == "numba" and not AVAILABLE:
+        raise ImportError(f"{name}='numba' needs numba, which is not installed: install the "
+                          "'fast' extra (pip install 'swarm-marl[fast]') or use "
+                          f"{name}='auto' or 'numpy'")
+    return backend
 
 
 if AVAILABLE:
@@ -121,6 +137,20 @@ if AVAILABLE:
             diff = pos[b, i, m] - pos[b, j, m]
             s += diff * diff
         return np.sqrt(s)
+
+    @njit(cache=True, inline="always")
+    def _in_cone(pos, heading, b, i, j, cos_min):
+        # robot j inside robot i's sensing cone: the operations of faults.field_of_view_mask
+        # (rel = x_j - x_i; Σ_m rel_m² and Σ_m rel_m·h_m in coordinate order; dot / max(|rel|, tiny))
+        d = pos.shape[2]
+        r = pos[b, j, 0] - pos[b, i, 0]
+        ss = r * r
+        dot = r * heading[b, i, 0]
+        for m in range(1, d):
+            r = pos[b, j, m] - pos[b, i, m]
+            ss += r * r
+            dot += r * heading[b, i, m]
+        return dot / max(np.sqrt(ss), 1e-300) >= cos_min
 
     @njit(cache=True, inline="always")
     def _visit(parent, i, j, d, radius, cd, best, coll):
@@ -189,8 +219,8 @@ if AVAILABLE:
         comps[b] = ncomp
 
     @njit(cache=True)
-    def _pairs_one(b, pos, alive, radius, k, cd, nb_idx, nb_mask, nb_dist, degree, labels,
-                   comps, mind, ncoll):
+    def _pairs_one(b, pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx, nb_mask, nb_dist,
+                   degree, labels, comps, mind, ncoll):
         n = alive.shape[1]
         parent = np.arange(n)
         kd = np.full((n, max(k, 1)), np.inf)
@@ -208,11 +238,14 @@ if AVAILABLE:
                 d = _dist(pos, b, i, j)
                 best, coll = _visit(parent, i, j, d, radius, cd, best, coll)
                 if d <= radius:
-                    deg[i] += 1
-                    deg[j] += 1
-                    if k > 0:
-                        cnt[i] = _insert(kd[i], ki[i], cnt[i], k, d, j)
-                        cnt[j] = _insert(kd[j], ki[j], cnt[j], k, d, i)
+                    if not cone or _in_cone(pos, heading, b, i, j, cos_min):
+                        deg[i] += 1
+                        if k > 0:
+                            cnt[i] = _insert(kd[i], ki[i], cnt[i], k, d, j)
+                    if not cone or _in_cone(pos, heading, b, j, i, cos_min):
+                        deg[j] += 1
+                        if k > 0:
+                            cnt[j] = _insert(kd[j], ki[j], cnt[j], k, d, i)
         for i in range(n):
             degree[b, i] = deg[i]
         mind[b] = best if best < np.inf else -1.0  # metrics.NO_PAIR: fewer than two robots
@@ -220,18 +253,18 @@ if AVAILABLE:
         _finish(b, n, k, alive, parent, cnt, kd, ki, nb_idx, nb_mask, nb_dist, labels, comps)
 
     @njit(cache=True, parallel=True)
-    def _perceive_pairs_parallel(pos, alive, radius, k, cd, nb_idx, nb_mask, nb_dist, degree,
-                                 labels, comps, mind, ncoll):
+    def _perceive_pairs_parallel(pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx,
+                                 nb_mask, nb_dist, degree, labels, comps, mind, ncoll):
         for b in prange(alive.shape[0]):
-            _pairs_one(b, pos, alive, radius, k, cd, nb_idx, nb_mask, nb_dist, degree, labels,
-                       comps, mind, ncoll)
+            _pairs_one(b, pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx, nb_mask,
+                       nb_dist, degree, labels, comps, mind, ncoll)
 
     @njit(cache=True)
-    def _perceive_pairs_serial(pos, alive, radius, k, cd, nb_idx, nb_mask, nb_dist, degree,
-                               labels, comps, mind, ncoll):
+    def _perceive_pairs_serial(pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx,
+                               nb_mask, nb_dist, degree, labels, comps, mind, ncoll):
         for b in range(alive.shape[0]):
-            _pairs_one(b, pos, alive, radius, k, cd, nb_idx, nb_mask, nb_dist, degree, labels,
-                       comps, mind, ncoll)
+            _pairs_one(b, pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx, nb_mask,
+                       nb_dist, degree, labels, comps, mind, ncoll)
 
     @njit(cache=True)
     def _cells(pos, b, alive, radius):
@@ -279,8 +312,8 @@ if AVAILABLE:
         return out
 
     @njit(cache=True, parallel=True)
-    def _perceive_cells(pos, alive, radius, k, cd, nb_idx, nb_mask, nb_dist, degree, labels,
-                        comps, mind, ncoll):
+    def _perceive_cells(pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx, nb_mask,
+                        nb_dist, degree, labels, comps, mind, ncoll):
         nbatch, n = alive.shape
         d = pos.shape[2]
         offs = _offsets(d)
@@ -303,7 +336,8 @@ if AVAILABLE:
                         if j == i or not alive[b, j]:
                             continue
                         dd = _dist(pos, b, i, j)
-                        if dd <= radius:
+                        if dd <= radius and (not cone or _in_cone(pos, heading, b, i, j,
+                                                                  cos_min)):
                             dg += 1
                             if k > 0:
                                 cnt[i] = _insert(kd[i], ki[i], cnt[i], k, dd, j)
@@ -451,7 +485,8 @@ def edges(pos: np.ndarray, alive: np.ndarray, radius: float) -> tuple[np.ndarray
 
 
 def perceive(pos: np.ndarray, alive: np.ndarray, radius: float, k: int,
-             collision_distance: float, cells: bool | None = None) -> dict[str, np.ndarray]:
+             collision_distance: float, cells: bool | None = None,
+             heading: np.ndarray | None = None, cos_min: float = -np.inf) -> dict[str, np.ndarray]:
     """Compiled perception of B swarms (see the module docstring).
 
     Args:
@@ -461,14 +496,27 @@ def perceive(pos: np.ndarray, alive: np.ndarray, radius: float, k: int,
         k: neighbour slots K.
         collision_distance: pairs closer than this collide.
         cells: force the cell list (True) or all pairs (False); ``None`` picks by size.
+        heading: with a field of view, each robot's cone axis ``(B, N, d)`` (unit vectors);
+            ``None``: no field of view.
+        cos_min: robot i senses robot j only if ``cos∠(x_j - x_i, heading_i) >= cos_min``
+            (:attr:`swarm_marl.core.faults.FieldOfView.cos_min`); used only with ``heading``.
 
     Returns:
         dict with ``nb_idx, nb_mask, nb_dist`` ``(B, N, K)``, ``degree, labels`` ``(B, N)``,
-        ``components, min_distance, collisions`` ``(B,)``.
+        ``components, min_distance, collisions`` ``(B,)``. The neighbour slots and degrees are
+        those of the robots each robot senses (inside its cone); the rest are those of the
+        proximity graph.
     """
     pos = np.ascontiguousarray(pos, dtype=np.float64)
     alive = np.ascontiguousarray(alive, dtype=np.bool_)
-    b, n, _ = pos.shape
+    b, n, d = pos.shape
+    cone = heading is not None
+    if cone:
+        heading = np.ascontiguousarray(heading, dtype=np.float64)
+        if heading.shape != pos.shape:
+            raise ValueError(f"heading must have the shape of pos {pos.shape}, got {heading.shape}")
+    else:
+        heading = np.zeros((0, 0, d))
     out = {
         "nb_idx": np.empty((b, n, k), np.int64), "nb_mask": np.empty((b, n, k), np.bool_),
         "nb_dist": np.empty((b, n, k), np.float64), "degree": np.empty((b, n), np.int64),
@@ -480,7 +528,7 @@ def perceive(pos: np.ndarray, alive: np.ndarray, radius: float, k: int,
         fn = _perceive_cells
     else:  # threads only pay off with enough swarms to share out
         fn = _perceive_pairs_parallel if b * n * n >= PARALLEL_MIN_PAIRS else _perceive_pairs_serial
-    fn(pos, alive, float(radius), int(k), float(collision_distance), out["nb_idx"], out["nb_mask"],
-       out["nb_dist"], out["degree"], out["labels"], out["components"], out["min_distance"],
-       out["collisions"])
+    fn(pos, alive, float(radius), int(k), float(collision_distance), cone, heading, float(cos_min),
+       out["nb_idx"], out["nb_mask"], out["nb_dist"], out["degree"], out["labels"],
+       out["components"], out["min_distance"], out["collisions"])
     return out

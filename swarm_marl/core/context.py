@@ -12,6 +12,7 @@ from functools import cached_property
 import numpy as np
 
 from swarm_marl.core import accel
+from swarm_marl.core.faults import FieldOfView
 from swarm_marl.core.geometry import pairwise_distances
 from swarm_marl.core.graphs import (
     DENSE_EIG_MAX_N,
@@ -29,28 +30,35 @@ __all__ = ["LocalGraph"]
 class LocalGraph:
     """Proximity graph and K-nearest visible neighbours of a batch of swarms.
 
-    With the compiled backend (:mod:`swarm_marl.core.accel`, the ``fast`` extra) the neighbour
-    slots, degrees, components, minimum distance and collisions come from one kernel that builds
-    no ``(B, N, N)`` array; the dense ``dist``/``adj`` matrices are then computed only if asked
-    for. Without it (or with ``SWARM_MARL_BACKEND=numpy``, or a field of view) everything comes
-    from the dense numpy reference kernels. Both give identical values (tested).
+    With the compiled backend (``backend="numba"``, :mod:`swarm_marl.core.accel`, the ``fast``
+    extra) the neighbour slots, degrees, components, minimum distance and collisions come from
+    one kernel that builds no ``(B, N, N)`` array, a field of view included; the dense
+    ``dist``/``adj`` matrices are then computed only if asked for. With ``backend="numpy"`` (or
+    a dense ``visible`` mask) everything comes from the dense numpy reference kernels. Both give
+    identical values (tested).
 
     Args:
         pos: positions ``(B, N, d)``.
         alive: alive mask ``(B, N)``.
         radius: visibility radius r.
         k: neighbour slots K.
-        visible: optional ``(B, N, N)`` sensing restriction (e.g. a field of view); the
-            proximity graph ``adj`` and its metrics stay the true, symmetric ones.
+        visible: optional sensing restriction: a
+            :class:`~swarm_marl.core.faults.FieldOfView`, or any ``(B, N, N)`` boolean mask
+            (numpy path only). Neighbour slots and degrees count only the robots each robot
+            senses; the proximity graph ``adj`` and its metrics stay the true, symmetric ones.
         collision_distance: pairs closer than this count as collisions (``collisions``).
+        backend: ``"numba"``, ``"numpy"`` or ``"auto"``
+            (:func:`swarm_marl.core.accel.resolve_backend`); a scenario passes its own.
 
     Attributes:
         nb_idx, nb_mask, nb_dist: ``(B, N, K)`` neighbour slots (see
             :func:`swarm_marl.core.neighbors.select_neighbors`).
+        compiled: whether the compiled kernels computed them.
     """
 
     def __init__(self, pos: np.ndarray, alive: np.ndarray, radius: float, k: int,
-                 visible: np.ndarray | None = None, collision_distance: float = 0.0) -> None:
+                 visible: FieldOfView | np.ndarray | None = None, collision_distance: float = 0.0,
+                 backend: str = "auto") -> None:
         self.pos = pos
         self.alive = alive
         #: ``None`` when every robot is alive (lets kernels skip the masking)
@@ -59,8 +67,10 @@ class LocalGraph:
         self.collision_distance = collision_distance
         self.cache: dict = {}  # scenario hooks may memoise per-step work here
         self._visible = visible
-        if visible is None and accel.enabled():
-            out = accel.perceive(pos, alive, radius, k, collision_distance)
+        fov = visible if isinstance(visible, FieldOfView) else None
+        if accel.resolve_backend(backend) == "numba" and (visible is None or fov is not None):
+            cone = {} if fov is None else {"heading": fov.heading, "cos_min": fov.cos_min}
+            out = accel.perceive(pos, alive, radius, k, collision_distance, **cone)
             self.nb_idx, self.nb_mask, self.nb_dist = out["nb_idx"], out["nb_mask"], out["nb_dist"]
             self.degree = out["degree"]
             self._components = (out["components"], out["labels"])
@@ -87,7 +97,11 @@ class LocalGraph:
     @cached_property
     def sensed(self) -> np.ndarray:
         """What each robot senses: ``adj`` restricted by the field of view (not symmetric)."""
-        return self.adj if self._visible is None else self.adj & self._visible
+        if self._visible is None:
+            return self.adj
+        if isinstance(self._visible, FieldOfView):
+            return self.adj & self._visible.mask(self.pos)
+        return self.adj & self._visible
 
     @cached_property
     def degree(self) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Faults and noise of real swarms (thesis Ch. 1 motivation, Ch. 6 hardware): pure functions.
+"""Faults and noise of real swarms (thesis Ch. 1 motivation, Ch. 6 hardware): kernels and a layer.
 
 A :class:`FaultModel` is a scenario option (``faults=...`` on every scenario) combining
 
@@ -16,20 +16,39 @@ A :class:`FaultModel` is a scenario option (``faults=...`` on every scenario) co
 
 Rewards and metrics are computed on the true state; noise affects only what robots sense and
 how they move.
+
+The options are pure functions of arrays (:func:`sample_failures`, :func:`apply_actuation`,
+:func:`perturb_relative`, :func:`field_of_view_mask`), composed by one object a scenario calls
+at fixed points of its step, :class:`FaultLayer` (:func:`make_fault_layer` builds it from the
+model; a scenario without faults gets :class:`NoFaults`, whose hooks change nothing)::
+
+    vel, saturated = saturate(actions)
+    state, vel = faults.before_dynamics(state, vel, rng)   # failures, dead band, noise, drift
+    new = advance(state, vel)                              # (and the extra actions)
+    new = faults.after_dynamics(state, new, vel)           # heading of the last motion
+    graph = LocalGraph(new.pos, ..., visible=faults.visibility(new))   # field of view
+    rel_pos = faults.sensing(rel_pos, mask, rng)           # position / RSSI range noise
+
+The layer's per-robot state is a :class:`FaultState` (heading, drift velocity), kept in the
+swarm state as the one extras entry ``extras[FAULT_STATE_KEY]`` (so that copying, slicing,
+stacking and auto-resetting swarm states carry it like any other entry) and read and written
+only through :meth:`FaultState.read` / :meth:`FaultState.write`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
 from swarm_marl.core._validate import check_choice, check_int, check_real
 
-__all__ = ["FaultModel", "make_fault_model", "sample_failures", "apply_actuation",
-           "perturb_relative", "field_of_view_mask"]
+__all__ = ["FAULT_STATE_KEY", "FaultLayer", "FaultModel", "FaultState", "FieldOfView", "NoFaults",
+           "apply_actuation", "field_of_view_mask", "make_fault_layer", "make_fault_model",
+           "need_rng", "perturb_relative", "sample_failures"]
 
 FAILURE_MODES = ("stop", "drift")
 
@@ -196,9 +215,234 @@ def perturb_relative(model: FaultModel, rel: np.ndarray, mask: np.ndarray, radiu
     return np.where(mask[..., None], out, 0.0)
 
 
+def cone_cos_min(fov: float) -> float:
+    """Smallest cosine of the angle to the heading that a cone of width ``fov`` admits
+    (with a 1e-12 slack, so a robot exactly on the cone's edge is seen)."""
+    return math.cos(fov / 2.0) - 1e-12
+
+
 def field_of_view_mask(pos: np.ndarray, heading: np.ndarray, fov: float) -> np.ndarray:
-    """``(B, N, N)``: True where robot j lies inside robot i's sensing cone of width ``fov``."""
+    """``(B, N, N)``: True where robot j lies inside robot i's sensing cone of width ``fov``.
+
+    The dense reference of the cone test in the compiled kernels
+    (:func:`swarm_marl.core.accel.perceive`), which repeat these operations exactly.
+    """
     rel = pos[..., None, :, :] - pos[..., :, None, :]  # x_j - x_i
     dist = np.sqrt(np.einsum("...k,...k->...", rel, rel))
     cos = np.einsum("...ijk,...ik->...ij", rel, heading) / np.maximum(dist, 1e-300)
-    return cos >= math.cos(fov / 2.0) - 1e-12
+    return cos >= cone_cos_min(fov)
+
+
+def need_rng(rng: np.random.Generator | None) -> np.random.Generator:
+    """``rng``, or a ``ValueError`` saying that a stochastic fault model needs one."""
+    if rng is None:
+        raise ValueError("this scenario's fault model is stochastic: pass rng= to Scenario.step "
+                         "(the environments pass their own seeded generator)")
+    return rng
+
+
+# ---------------------------------------------------------------------------------------------
+# the fault layer: its state, the field of view it restricts sensing to, and its hooks
+# ---------------------------------------------------------------------------------------------
+#: the one ``SwarmState.extras`` entry holding the packed :class:`FaultState`
+FAULT_STATE_KEY = "faults"
+
+
+@dataclass(frozen=True)
+class FaultState:
+    """Per-robot state of the fault layer.
+
+    Stored in a swarm state as ``extras[FAULT_STATE_KEY]``, one float array ``(B, N, 2, d)``
+    (``[..., 0, :]`` heading, ``[..., 1, :]`` drift velocity); use :meth:`read` and
+    :meth:`write` rather than indexing it.
+
+    Attributes:
+        heading: ``(B, N, d)`` unit direction of each robot's last motion, the axis of its
+            field of view (``e_1`` until it first moves).
+        drift_vel: ``(B, N, d)`` constant velocity of each drifting failed robot (0 for the
+            others), drawn when it fails.
+    """
+
+    heading: np.ndarray
+    drift_vel: np.ndarray
+
+    @classmethod
+    def initial(cls, batch: int, n: int, d: int) -> "FaultState":
+        """The state at reset: heading ``e_1``, no drift."""
+        heading = np.zeros((batch, n, d))
+        heading[..., 0] = 1.0
+        return cls(heading, np.zeros((batch, n, d)))
+
+    @classmethod
+    def read(cls, extras: Mapping[str, np.ndarray]) -> "FaultState | None":
+        """The fault state held in ``extras`` (copies), or ``None`` if there is none."""
+        packed = extras.get(FAULT_STATE_KEY)
+        if packed is None:
+            return None
+        return cls(packed[..., 0, :].copy(), packed[..., 1, :].copy())
+
+    def write(self, extras: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """A copy of ``extras`` holding this fault state."""
+        return {**extras, FAULT_STATE_KEY: np.stack([self.heading, self.drift_vel], axis=-2)}
+
+
+@dataclass(frozen=True)
+class FieldOfView:
+    """A limited field of view: robot i senses robot j only if j lies in the cone of angular
+    width ``width`` centred on i's heading (the proximity graph itself is unchanged).
+
+    Attributes:
+        heading: ``(B, N, d)`` unit cone axes.
+        width: angular width of every cone in radians, in (0, 2π).
+    """
+
+    heading: np.ndarray
+    width: float
+
+    @property
+    def cos_min(self) -> float:
+        """Robot j is inside i's cone iff ``cos∠(x_j - x_i, heading_i) >= cos_min``."""
+        return cone_cos_min(self.width)
+
+    def mask(self, pos: np.ndarray) -> np.ndarray:
+        """The dense ``(B, N, N)`` cone mask (:func:`field_of_view_mask`)."""
+        return field_of_view_mask(pos, self.heading, self.width)
+
+
+class NoFaults:
+    """The fault layer of a scenario without faults: its hooks leave everything as it is.
+
+    The state arguments are :class:`~swarm_marl.scenarios.SwarmState` objects (``pos, vel,
+    alive, t, extras``); see :class:`FaultLayer` for what each hook does with faults.
+    """
+
+    #: False when :meth:`sensing` may change the sensed relative positions
+    exact_sensing: bool = True
+
+    def __repr__(self) -> str:
+        return "NoFaults()"
+
+    def initial_extras(self, batch: int, n: int, d: int) -> dict[str, np.ndarray]:
+        """Extras entries the layer keeps in the state from reset on (none)."""
+        return {}
+
+    def before_dynamics(self, state: Any, vel: np.ndarray,
+                        rng: np.random.Generator | None) -> tuple[Any, np.ndarray]:
+        """``(state, applied velocities)``: robots that are not alive apply none."""
+        return state, vel * state.alive[..., None]
+
+    def after_dynamics(self, state: Any, new: Any, vel: np.ndarray) -> Any:
+        """The next state ``new`` (unchanged)."""
+        return new
+
+    def visibility(self, state: Any) -> FieldOfView | None:
+        """What restricts sensing beyond the radius (nothing: ``None``)."""
+        return None
+
+    def sensing(self, rel_pos: np.ndarray, mask: np.ndarray,
+                rng: np.random.Generator | None) -> np.ndarray:
+        """Sensed relative positions (the true ones)."""
+        return rel_pos
+
+
+class FaultLayer(NoFaults):
+    """The hooks through which a :class:`FaultModel` acts on a scenario's step.
+
+    Args:
+        model: the fault options (active ones; an inactive model gets :class:`NoFaults`
+            from :func:`make_fault_layer`).
+        max_speed: the scenario's maximum speed k (noise and drift are fractions of it).
+        saturation: the scenario's actuator model (noisy velocities stay inside its bound).
+        radius: the visibility radius r (noisy relative positions are clipped to it).
+    """
+
+    def __init__(self, model: FaultModel, max_speed: float, saturation: str, radius: float) -> None:
+        self.model = model
+        self.max_speed = max_speed
+        self.saturation = saturation
+        self.radius = radius
+        self.exact_sensing = not model.sensing
+
+    def __repr__(self) -> str:
+        return f"FaultLayer({self.model!r})"
+
+    def initial_extras(self, batch: int, n: int, d: int) -> dict[str, np.ndarray]:
+        """``{FAULT_STATE_KEY: packed FaultState.initial}``."""
+        return FaultState.initial(batch, n, d).write({})
+
+    def before_dynamics(self, state: Any, vel: np.ndarray,
+                        rng: np.random.Generator | None) -> tuple[Any, np.ndarray]:
+        """This step's failures, then the applied velocities.
+
+        Robots fail (:func:`sample_failures`; newly failed drifting robots draw their drift
+        velocity), the dead band and actuation noise act on the commands
+        (:func:`apply_actuation`), failed robots apply none, drifting ones their drift.
+
+        Returns:
+            ``(state with the new alive mask and fault state, applied velocities (B, N, d))``.
+        """
+        fm = self.model
+        if fm.stochastic:
+            rng = need_rng(rng)
+        if fm.failures:
+            alive = sample_failures(fm, state.alive, state.t, rng)
+            if alive is not state.alive:
+                state = dataclasses.replace(state, alive=alive,
+                                            extras=self._after_failures(state, alive, rng))
+        if fm.actuation:
+            vel = apply_actuation(fm, vel, self.max_speed, self.saturation, rng)
+        vel = vel * state.alive[..., None]
+        if fm.failure_mode == "drift":
+            vel = vel + FaultState.read(state.extras).drift_vel * ~state.alive[..., None]
+        return state, vel
+
+    def _after_failures(self, state: Any, alive: np.ndarray,
+                        rng: np.random.Generator | None) -> dict[str, np.ndarray]:
+        """Extras after failures: newly failed drifting robots get a random constant velocity."""
+        fm = self.model
+        extras = dict(state.extras)
+        if fm.failure_mode == "drift":
+            new_fail = state.alive & ~alive
+            direction = need_rng(rng).normal(size=state.pos.shape)
+            direction /= np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-300)
+            drift = direction * fm.drift_speed * self.max_speed
+            fs = FaultState.read(extras)
+            extras = FaultState(fs.heading, np.where(new_fail[..., None], drift, fs.drift_vel)
+                                ).write(extras)
+        return extras
+
+    def after_dynamics(self, state: Any, new: Any, vel: np.ndarray) -> Any:
+        """``new`` with each moving robot's heading set to the direction of ``vel``.
+
+        Args:
+            state: the state the step started from (after :meth:`before_dynamics`).
+            new: the state after the dynamics.
+            vel: the applied velocities ``(B, N, d)``.
+        """
+        fs = FaultState.read(state.extras)
+        speed = np.sqrt(np.einsum("...k,...k->...", vel, vel))
+        moving = (speed > 0)[..., None]
+        heading = np.where(moving, vel / np.where(moving, speed[..., None], 1.0), fs.heading)
+        return dataclasses.replace(new, extras=FaultState(heading, fs.drift_vel).write(new.extras))
+
+    def visibility(self, state: Any) -> FieldOfView | None:
+        """The :class:`FieldOfView` around each robot's heading (``None`` without one)."""
+        if not self.model.limited_fov:
+            return None
+        return FieldOfView(FaultState.read(state.extras).heading, self.model.field_of_view)
+
+    def sensing(self, rel_pos: np.ndarray, mask: np.ndarray,
+                rng: np.random.Generator | None) -> np.ndarray:
+        """Sensed relative positions ``(B, N, K, d)`` (:func:`perturb_relative`)."""
+        if self.exact_sensing:
+            return rel_pos
+        return perturb_relative(self.model, rel_pos, mask, self.radius, need_rng(rng))
+
+
+def make_fault_layer(model: FaultModel | None, max_speed: float, saturation: str,
+                     radius: float) -> NoFaults:
+    """The layer for ``model``: a :class:`FaultLayer`, or :class:`NoFaults` when ``model`` is
+    ``None`` or sets no fault."""
+    if model is None or not model.active:
+        return NoFaults()
+    return FaultLayer(model, max_speed, saturation, radius)

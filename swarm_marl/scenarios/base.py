@@ -20,9 +20,13 @@ A scenario is one file that defines
   ========================  ==========================================================  ========
 
 The base class composes them into :meth:`Scenario.step`, a pure function of (state, actions):
-it saturates the actions, integrates, builds the :class:`~swarm_marl.core.LocalGraph` once and
-hands it to observations, rewards, terminations and metrics. Time limits, auto-reset and
-agent dicts belong to the adapters in :mod:`swarm_marl.envs`, not here.
+saturate → ``faults.before_dynamics`` → ``advance`` → ``apply_extra_actions`` →
+``faults.after_dynamics`` → ``perceive`` (the :class:`~swarm_marl.core.LocalGraph`, built once)
+→ observations, rewards, terminations and metrics. ``faults`` is the scenario's fault layer
+(:class:`~swarm_marl.core.faults.FaultLayer`, or :class:`~swarm_marl.core.faults.NoFaults`
+whose hooks change nothing), built from ``params.faults``. Perception and observations run on
+the backend chosen by ``params.backend``, resolved once when the scenario is built. Time limits,
+auto-reset and agent dicts belong to the adapters in :mod:`swarm_marl.envs`, not here.
 """
 
 from __future__ import annotations
@@ -35,11 +39,10 @@ from typing import Any, ClassVar, Mapping
 import numpy as np
 
 from swarm_marl.core import accel
-from swarm_marl.core import faults as F
 from swarm_marl.core import rewards as R
 from swarm_marl.core._validate import check_choice, check_int, check_real
 from swarm_marl.core.context import LocalGraph
-from swarm_marl.core.faults import make_fault_model
+from swarm_marl.core.faults import make_fault_layer, make_fault_model
 from swarm_marl.core.geometry import pairwise_distances
 from swarm_marl.core.graphs import connected_components, proximity_adjacency
 from swarm_marl.core.interactions import make_interaction
@@ -98,6 +101,10 @@ class ScenarioParams:
             connectivity reward uses the connected components, not λ2.
         faults: robot failures, sensing and actuation noise: a
             :class:`~swarm_marl.core.faults.FaultModel`, a dict of its fields, or ``None``.
+        backend: perception kernels: ``"numba"`` (compiled, the ``fast`` extra), ``"numpy"``
+            (the dense reference) or ``"auto"`` (numba when installed, unless the environment
+            variable ``SWARM_MARL_BACKEND`` names another); resolved when the scenario is
+            built. Both give identical trajectories.
     """
 
     n_agents: int = 10
@@ -116,6 +123,7 @@ class ScenarioParams:
     max_init_tries: int = 100
     compute_lambda2: bool | None = False
     faults: Any = None
+    backend: str = "auto"
 
     #: reward terms of the scenario and their default weights
     DEFAULT_REWARD_WEIGHTS: ClassVar[dict[str, float]] = {
@@ -157,6 +165,7 @@ class ScenarioParams:
         s("faults", make_fault_model(self.faults))
         if self.faults is not None:
             self.faults.check_n(n)
+        check_choice("backend", self.backend, accel.BACKENDS)
         weights = dict(self.DEFAULT_REWARD_WEIGHTS)
         if self.reward_weights is not None:
             if not isinstance(self.reward_weights, Mapping):
@@ -215,7 +224,10 @@ class SwarmState:
         vel: velocities applied in the last step ``(B, N, d)``.
         alive: robots still operating ``(B, N)``.
         t: steps taken since reset ``(B,)``.
-        extras: scenario-specific per-swarm arrays, each with leading axis B.
+        extras: scenario-specific per-swarm arrays, each with leading axis B. With faults, the
+            fault layer's state is the entry ``extras["faults"]``
+            (:data:`~swarm_marl.core.faults.FAULT_STATE_KEY`), read
+            and written through :class:`~swarm_marl.core.faults.FaultState`.
     """
 
     pos: np.ndarray
@@ -329,7 +341,7 @@ class StepResult:
     """Outputs of one batched step (arrays with leading axes ``(B, N)`` or ``(B,)``)."""
 
     state: SwarmState
-    obs: dict[str, np.ndarray]
+    obs: ObsFields
     reward: np.ndarray
     terms: dict[str, np.ndarray]
     terminated: np.ndarray
@@ -342,7 +354,17 @@ class StepResult:
 # the scenario
 # ---------------------------------------------------------------------------------------------
 class Scenario:
-    """Base class of all scenarios; subclasses override hooks (see the module docstring)."""
+    """Base class of all scenarios; subclasses override hooks (see the module docstring).
+
+    Attributes:
+        params: the validated parameters.
+        layout: the :class:`ObservationLayout`.
+        backend: ``"numba"`` or ``"numpy"``, resolved from ``params.backend`` at construction
+            (an ``ImportError`` naming the parameter and the ``fast`` extra when numba is asked
+            for but not installed).
+        faults: the fault layer built from ``params.faults``
+            (:func:`~swarm_marl.core.faults.make_fault_layer`).
+    """
 
     name: ClassVar[str] = ""
     version: ClassVar[int] = 0
@@ -357,6 +379,9 @@ class Scenario:
             raise ValueError(f"{type(self).__name__} needs {self.Params.__name__}, got "
                              f"{type(params).__name__}")
         self.params = params
+        self.backend = accel.resolve_backend(params.backend)
+        self.faults = make_fault_layer(params.faults, params.max_speed, params.saturation,
+                                       params.visibility_radius)
         self.layout = ObservationLayout(self.observation_fields())
         self._cohesion_scale = R.cohesion_scale(params.interaction, params.visibility_radius)
 
@@ -406,12 +431,7 @@ class Scenario:
             pos = self.sample_positions(rng, batch)
         zeros = np.zeros((batch, n, d))
         extras = self.initial_extras(rng, batch, pos)
-        fm = p.faults
-        if fm is not None and fm.active:
-            heading = np.zeros((batch, n, d))
-            heading[..., 0] = 1.0
-            extras["heading"] = heading
-            extras["drift_vel"] = np.zeros((batch, n, d))
+        extras.update(self.faults.initial_extras(batch, n, d))
         return SwarmState(pos=pos.copy(), vel=zeros, alive=np.ones((batch, n), bool),
                           t=np.zeros(batch, np.int64), extras=extras)
 
@@ -436,13 +456,14 @@ class Scenario:
         """Connected components of the proximity graph of ``pos`` ``(B,)`` (no O(N²) memory
         on the compiled path)."""
         r = self.params.visibility_radius
-        if accel.enabled():
+        if self.backend == "numba":
             alive = np.ones(pos.shape[:2], bool)
             return accel.perceive(pos, alive, r, 0, 0.0)["components"]
         return connected_components(proximity_adjacency(pairwise_distances(pos), r))[0]
 
     def initial_extras(self, rng: np.random.Generator, batch: int, pos: np.ndarray) -> dict[str, np.ndarray]:
-        """Scenario-specific state at reset (e.g. goals, path progress)."""
+        """Scenario-specific state at reset (e.g. goals, path progress); the key
+        :data:`~swarm_marl.core.faults.FAULT_STATE_KEY` is the fault layer's."""
         return {}
 
     def observe_extra(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
@@ -501,49 +522,41 @@ class Scenario:
     def perceive(self, state: SwarmState) -> LocalGraph:
         """Build the step's :class:`LocalGraph` (computed once, shared by everything after)."""
         p = self.params
-        visible = None
-        if p.faults is not None and p.faults.limited_fov:
-            visible = F.field_of_view_mask(state.pos, state.extras["heading"], p.faults.field_of_view)
-        return LocalGraph(state.pos, state.alive, p.visibility_radius, p.max_neighbors, visible,
-                          p.collision_distance)
+        return LocalGraph(state.pos, state.alive, p.visibility_radius, p.max_neighbors,
+                          self.faults.visibility(state), p.collision_distance, self.backend)
 
     def observe(self, state: SwarmState, graph: LocalGraph,
-                rng: np.random.Generator | None = None) -> dict[str, np.ndarray]:
-        """All observation fields ``{name: (B, N, *shape)}`` (packed by the layout).
+                rng: np.random.Generator | None = None) -> ObsFields:
+        """All observation fields ``{name: (B, N, *shape)}``, packed.
 
-        With sensing noise in ``params.faults`` the relative positions are perturbed with ``rng``.
-        On the compiled path the common fields are written straight into the packed float32
-        observation and returned as views of it (an :class:`ObsFields`, which
-        :meth:`ObservationLayout.flatten` returns without copying); the values are the same.
+        The fields are views of one float32 array ``(B, N, layout.size)`` kept in ``.flat``
+        (an :class:`ObsFields`, which :meth:`ObservationLayout.flatten` returns without
+        copying), on both backends. With sensing noise the fault layer perturbs the relative
+        positions with ``rng``. On the compiled path without sensing noise the common fields are
+        written straight into the packed array; the values are the same.
         """
-        p = self.params
-        noisy = p.faults is not None and p.faults.sensing
-        if graph.compiled and not noisy:
-            lay = self.layout
-            flat = np.empty(state.pos.shape[:2] + (lay.size,), np.float32)
+        lay = self.layout
+        flat = np.empty(state.pos.shape[:2] + (lay.size,), np.float32)
+        obs = ObsFields(lay.unflatten(flat))
+        obs.flat = flat
+        if graph.compiled and self.faults.exact_sensing:
             sl = lay.slices
             accel.fill_common_obs(state.pos, state.vel, graph.nb_idx, graph.nb_mask, graph.degree,
                                   flat, sl["velocity"].start, sl["neighbor_count"].start,
                                   sl["neighbor_rel_pos"].start, sl["neighbor_rel_vel"].start,
                                   sl["neighbor_mask"].start)
-            obs = ObsFields(lay.unflatten(flat))
-            obs.flat = flat
-            for name, value in self.observe_extra(state, graph).items():
-                obs[name][...] = value
-            return obs
-        gather = accel.gather_relative if graph.compiled else gather_relative
-        rel = gather(np.concatenate([state.pos, state.vel], axis=-1), graph.nb_idx, graph.nb_mask)
-        d = p.dim
-        rel_pos = rel[..., :d]
-        if noisy:
-            rel_pos = F.perturb_relative(p.faults, rel_pos, graph.nb_mask, p.visibility_radius,
-                                         _need_rng(rng))
-        obs = {"velocity": state.vel,
-               "neighbor_count": graph.degree[..., None].astype(float),
-               "neighbor_rel_pos": rel_pos,
-               "neighbor_rel_vel": rel[..., d:],
-               "neighbor_mask": graph.nb_mask.astype(float)}
-        obs.update(self.observe_extra(state, graph))
+        else:
+            gather = accel.gather_relative if graph.compiled else gather_relative
+            rel = gather(np.concatenate([state.pos, state.vel], axis=-1), graph.nb_idx,
+                         graph.nb_mask)
+            d = self.params.dim
+            obs["velocity"][...] = state.vel
+            obs["neighbor_count"][...] = graph.degree[..., None].astype(float)
+            obs["neighbor_rel_pos"][...] = self.faults.sensing(rel[..., :d], graph.nb_mask, rng)
+            obs["neighbor_rel_vel"][...] = rel[..., d:]
+            obs["neighbor_mask"][...] = graph.nb_mask
+        for name, value in self.observe_extra(state, graph).items():
+            obs[name][...] = value
         return obs
 
     def metrics(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
@@ -589,31 +602,12 @@ class Scenario:
         p = self.params
         motion, extra = self.split_actions(actions)
         vel, saturated = saturate(motion, p.saturation, p.max_speed)
-        fm = p.faults
-        alive = state.alive
-        if fm is not None and fm.active:
-            if fm.stochastic:
-                rng = _need_rng(rng)
-            if fm.failures:
-                alive = F.sample_failures(fm, alive, state.t, rng)
-                if alive is not state.alive:
-                    state = dataclasses.replace(state, alive=alive,
-                                                extras=self._on_failures(state, alive, rng))
-            if fm.actuation:
-                vel = F.apply_actuation(fm, vel, p.max_speed, p.saturation, rng)
-        vel = vel * alive[..., None]
-        saturated &= alive
-        if fm is not None and fm.active and fm.failure_mode == "drift":
-            vel = vel + state.extras["drift_vel"] * ~alive[..., None]
+        state, vel = self.faults.before_dynamics(state, vel, rng)
+        saturated &= state.alive
         new = self.advance(state, vel)
         if extra is not None:
             new = self.apply_extra_actions(new, extra)
-        if fm is not None and fm.active:
-            speed = np.sqrt(np.einsum("...k,...k->...", vel, vel))
-            moving = (speed > 0)[..., None]
-            heading = np.where(moving, vel / np.where(moving, speed[..., None], 1.0),
-                               new.extras["heading"])
-            new = dataclasses.replace(new, extras={**new.extras, "heading": heading})
+        new = self.faults.after_dynamics(state, new, vel)
         graph = self.perceive(new)
         terms = self.reward_terms(new, graph, vel)
         metrics = self.metrics(new, graph)
@@ -622,23 +616,3 @@ class Scenario:
                           reward=self.weighted_reward(terms), terms=terms,
                           terminated=self.terminations(new, graph), metrics=metrics,
                           saturated=saturated, graph=graph)
-
-    def _on_failures(self, state: SwarmState, alive: np.ndarray,
-                     rng: np.random.Generator | None) -> dict[str, np.ndarray]:
-        """Extras after failures: newly failed drifting robots get a random constant velocity."""
-        fm = self.params.faults
-        extras = dict(state.extras)
-        if fm.failure_mode == "drift":
-            new_fail = state.alive & ~alive
-            direction = _need_rng(rng).normal(size=state.pos.shape)
-            direction /= np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-300)
-            drift = direction * fm.drift_speed * self.params.max_speed
-            extras["drift_vel"] = np.where(new_fail[..., None], drift, state.extras["drift_vel"])
-        return extras
-
-
-def _need_rng(rng: np.random.Generator | None) -> np.random.Generator:
-    if rng is None:
-        raise ValueError("this scenario's fault model is stochastic: pass rng= to Scenario.step "
-                         "(the environments pass their own seeded generator)")
-    return rng
