@@ -3,22 +3,29 @@
 Prints a Markdown table of env-steps/s, agent-steps/s (agents × env-steps / wall second), the
 ratio to each peer at the same (B, N), and the peak memory of the timed section.
 
-Workloads (random actions from a pre-generated pool, warm-up excluded, median of repeats):
+Every user route is measured with its defaults (nothing switched off: infos, validation, λ2
+as the route ships it), with random actions from a pre-generated pool, warm-up excluded, median
+of repeats; the core alone stays as one labelled row:
 
-* ``parallel``: the PettingZoo ``ParallelEnv`` (dicts, infos and all) at n = 3, 10, 30, 100, 1000;
-  against PettingZoo MPE ``simple_spread_v3`` (package ``mpe2``) at n = 3, 10, 30.
-* ``batched``: the batched core (``Scenario.step`` on B swarms: saturation, dynamics, the
-  proximity graph, observations packed to float32, every reward term, every metric; λ2 off
-  unless ``--lambda2``) at (B, N) = (32, 10), (256, 10), (256, 50), (2048, 10); against VMAS
-  ``flocking`` and ``navigation`` on CPU (torch) at the same (B, N), and against a bare all-pairs
-  numpy step (pairwise differences, Gaussian repulsion + linear attraction within r, sum,
-  saturation, Euler; no observations, rewards or metrics) — the floor for this kind of code.
+* ``parallel``: the PettingZoo ``ParallelEnv`` (dicts, per-agent infos and all) at
+  n = 3, 10, 30, 100, 1000; against MPE2 ``simple_spread_v4`` at n = 3, 10, 30.
+* ``sb3``: ``swarm_marl.sb3_vec_env`` (``step_async`` + ``step_wait``, lean infos) at
+  (B, N) = (16, 10), (256, 10), (256, 50); against VMAS ``flocking`` native on CPU at the same
+  (B, N).
+* ``torchrl``: ``swarm_marl.torchrl_env(...).rollout(T)`` at (256, 10), (256, 50); against
+  TorchRL's ``VmasEnv("flocking")`` rollout at the same (B, N) and T.
+* ``batched``: the batched core alone (``Scenario.step`` on B swarms: saturation, dynamics, the
+  proximity graph, observations packed to float32, every reward term, every metric, no adapter)
+  at (32, 10), (256, 10), (256, 50), (2048, 10); against VMAS ``flocking`` and ``navigation``
+  on CPU, and a bare all-pairs numpy step (pairwise differences, Gaussian repulsion + linear
+  attraction within r, sum, saturation, Euler; no observations, rewards or metrics) — the floor
+  for this kind of code.
 
 Peers are skipped when their package is not installed (``pip install vmas mpe2``).
 
 Usage::
 
-    python -m benchmarks.throughput [--quick] [--only parallel,batched] [--json out.json]
+    python -m benchmarks.throughput [--quick] [--only parallel,sb3,torchrl,batched] [--json out.json]
 """
 
 from __future__ import annotations
@@ -38,6 +45,10 @@ import numpy as np
 PARALLEL_N = (3, 10, 30, 100, 1000)
 MPE_N = (3, 10, 30)
 BATCHED = ((32, 10), (256, 10), (256, 50), (2048, 10))
+SB3 = ((16, 10), (256, 10), (256, 50))
+TORCHRL = ((256, 10), (256, 50))
+#: steps per timed TorchRL rollout
+ROLLOUT_T = 50
 
 
 def bench(step, agents_per_call: int, quick: bool, memory: bool = True) -> dict:
@@ -106,35 +117,103 @@ def run_batched(quick: bool, lambda2: bool) -> list[dict]:
             box["s"] = res.state
 
         r = bench(step, b * n, quick)
-        r.update(system="swarm_marl batched core aggregation" + (" (+λ2)" if lambda2 else ""),
+        r.update(system="swarm_marl batched core alone, aggregation (no adapter)"
+                 + (" (+λ2 every step)" if lambda2 else ""),
                  n_agents=n, num_envs=b)
         out.append(r)
         print(f"  swarm_marl batched B={b} N={n}: {r['agent_steps_per_s']:.4g}", file=sys.stderr)
     return out
 
 
+def run_sb3(quick: bool) -> list[dict]:
+    try:
+        import swarm_marl
+        swarm_marl.sb3_vec_env("aggregation", num_swarms=1, n_agents=2)
+    except ImportError:
+        return []
+    out = []
+    for b, n in SB3:
+        venv = swarm_marl.sb3_vec_env("aggregation", num_swarms=b, n_agents=n, seed=0)
+        venv.reset()
+        pool = [np.random.default_rng(i).uniform(-1, 1, (b * n, 2)).astype(np.float32)
+                for i in range(4)]
+        r = bench(lambda k, venv=venv, pool=pool: venv.step(pool[k % 4]), b * n, quick)
+        r.update(system="swarm_marl sb3_vec_env aggregation", n_agents=n, num_envs=b)
+        out.append(r)
+        print(f"  swarm_marl sb3 B={b} N={n}: {r['agent_steps_per_s']:.4g}", file=sys.stderr)
+    return out
+
+
+def _torch_threads() -> None:
+    import torch
+
+    torch.set_num_threads(os.cpu_count() or 1)
+
+
+def run_torchrl(quick: bool) -> list[dict]:
+    try:
+        import torch  # noqa: F401
+
+        import swarm_marl
+        from swarm_marl.envs import torchrl_env as _  # noqa: F401
+    except ImportError:
+        return []
+    _torch_threads()
+    out = []
+    for b, n in TORCHRL:
+        env = swarm_marl.torchrl_env("aggregation", num_swarms=b, n_agents=n, seed=0)
+        r = bench(lambda k, env=env: env.rollout(ROLLOUT_T, break_when_any_done=False),
+                  b * n * ROLLOUT_T, quick, memory=False)
+        r.update(system=f"swarm_marl torchrl_env aggregation (rollout T={ROLLOUT_T})",
+                 n_agents=n, num_envs=b, peer_group="torchrl")
+        out.append(r)
+        print(f"  swarm_marl torchrl B={b} N={n}: {r['agent_steps_per_s']:.4g}", file=sys.stderr)
+    return out
+
+
+def run_torchrl_vmas(quick: bool) -> list[dict]:
+    try:
+        import torch
+        from torchrl.envs.libs.vmas import VmasEnv
+    except ImportError:
+        return []
+    _torch_threads()
+    out = []
+    for b, n in TORCHRL:
+        torch.manual_seed(0)
+        env = VmasEnv("flocking", num_envs=b, n_agents=n, device="cpu", continuous_actions=True,
+                      seed=0)
+        r = bench(lambda k, env=env: env.rollout(ROLLOUT_T, break_when_any_done=False),
+                  b * n * ROLLOUT_T, quick, memory=False)
+        r.update(system=f"TorchRL VmasEnv flocking (rollout T={ROLLOUT_T})", n_agents=n,
+                 num_envs=b, peer_group="torchrl")
+        out.append(r)
+        print(f"  torchrl vmas B={b} N={n}: {r['agent_steps_per_s']:.4g}", file=sys.stderr)
+    return out
+
+
 # -- peers ----------------------------------------------------------------------------------
 def run_mpe(quick: bool) -> list[dict]:
     try:
-        from mpe2 import simple_spread_v3
+        from mpe2 import simple_spread_v4 as simple_spread
     except ImportError:
         return []
     out = []
     for n in MPE_N:
-        env = simple_spread_v3.parallel_env(N=n, continuous_actions=True, max_cycles=10**9)
+        env = simple_spread.parallel_env(N=n, continuous_actions=True, max_cycles=10**9)
         env.reset(seed=0)
         space = env.action_space(env.agents[0])
         rng = np.random.default_rng(0)
         pool = [dict(zip(env.agents, rng.uniform(space.low, space.high, (n,) + space.shape)
                          .astype(space.dtype))) for _ in range(16)]
         r = bench(lambda k, env=env, pool=pool: env.step(pool[k % 16]), n, quick)
-        r.update(system="MPE simple_spread_v3 (parallel, continuous)", n_agents=n, num_envs=1)
+        r.update(system="MPE2 simple_spread_v4 (parallel, continuous)", n_agents=n, num_envs=1)
         out.append(r)
         print(f"  mpe n={n}: {r['agent_steps_per_s']:.4g}", file=sys.stderr)
     return out
 
 
-def run_vmas(quick: bool) -> list[dict]:
+def run_vmas(quick: bool, shapes=BATCHED, scenarios=("flocking", "navigation")) -> list[dict]:
     try:
         import torch
         import vmas
@@ -142,8 +221,8 @@ def run_vmas(quick: bool) -> list[dict]:
         return []
     torch.set_num_threads(os.cpu_count() or 1)
     out = []
-    for scen in ("flocking", "navigation"):
-        for b, n in BATCHED:
+    for scen in scenarios:
+        for b, n in shapes:
             kw = {"n_agents": n}
             if scen == "navigation" and n > 10:
                 s = round(math.sqrt(n / 10), 3)
@@ -239,7 +318,8 @@ def table(results: list[dict]) -> str:
         env_steps = rate / r["n_agents"] / r["num_envs"]
         ratios = ""
         if r["system"].startswith("swarm_marl"):
-            same = [p for p in peers if p["n_agents"] == r["n_agents"] and p["num_envs"] == r["num_envs"]]
+            same = [p for p in peers if p["n_agents"] == r["n_agents"] and p["num_envs"] == r["num_envs"]
+                    and p.get("peer_group") == r.get("peer_group")]
             ratios = "; ".join(f"{rate / p['agent_steps_per_s']:.2f}× {p['system'].split(' (')[0]}"
                                for p in same)
         mem = r.get("peak_mem_bytes")
@@ -252,7 +332,8 @@ def table(results: list[dict]) -> str:
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="shorter repeats")
-    ap.add_argument("--only", default="parallel,batched", help="comma list: parallel, batched")
+    ap.add_argument("--only", default="parallel,sb3,torchrl,batched",
+                    help="comma list: parallel, sb3, torchrl, batched")
     ap.add_argument("--lambda2", action="store_true", help="also time the batched core with λ2")
     ap.add_argument("--json", default=None, help="write the raw results here")
     args = ap.parse_args(argv)
@@ -260,11 +341,22 @@ def main(argv: list[str] | None = None) -> dict:
     results: list[dict] = []
     if "parallel" in parts:
         results += run_parallel(args.quick) + run_mpe(args.quick)
+    vmas_shapes = set()
+    if "sb3" in parts:
+        results += run_sb3(args.quick)
+        vmas_shapes |= set(SB3)
+    if "torchrl" in parts:
+        results += run_torchrl(args.quick) + run_torchrl_vmas(args.quick)
     if "batched" in parts:
         results += run_batched(args.quick, False)
         if args.lambda2:
             results += run_batched(args.quick, True)
-        results += run_vmas(args.quick) + run_floor(args.quick)
+        results += run_floor(args.quick)
+        vmas_shapes |= set(BATCHED)
+    if vmas_shapes:
+        results += run_vmas(args.quick, tuple(sorted(vmas_shapes)), ("flocking",))
+        if "batched" in parts:
+            results += run_vmas(args.quick, BATCHED, ("navigation",))
     info = {"python": platform.python_version(), "machine": platform.machine(),
             "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
             "numpy": np.__version__, "argv": sys.argv[1:] if argv is None else argv}

@@ -25,7 +25,8 @@ Positions and velocities (``("agents", "pos")``, ``("agents", "vel")``) are in t
 but not in the task's observation spec, so an MLP policy never takes them as input; a GNN can
 still build the visibility graph from them (:func:`gnn_config`: ``topology="from_pos"``,
 ``position_key="pos"``, ``edge_radius`` = the visibility radius, relative positions as edge
-features, absolute positions excluded from the node features). The reward terms
+features, absolute positions excluded from the node features; without a compiled radius
+search in torch_geometric the edges come from :func:`radius_edges`). The reward terms
 (``("agents", "info", <term>)``) are the info spec, logged by BenchMARL, and never stored in
 its replay buffers.
 
@@ -42,7 +43,7 @@ from typing import Any, Callable
 from benchmarl.environments.common import Task, TaskClass
 from torchrl.envs import EnvBase
 
-__all__ = ["SwarmTask", "SwarmTaskClass", "gnn_config"]
+__all__ = ["SwarmTask", "SwarmTaskClass", "gnn_config", "radius_edges"]
 
 #: keys of the env's agent group that are not observations of the robot
 NOT_OBSERVED = ("pos", "vel", "info")
@@ -144,20 +145,81 @@ class SwarmTask(Task):
         return self.get_task(_read_yaml_config(str(Path(path).resolve())))
 
 
+def radius_edges(pos, batch, r: float, loop: bool = False, **_ignored):
+    """Edges ``[2, E]`` (source, target) between nodes of the same graph within distance ``r``.
+
+    A dense, pure-torch equivalent of ``torch_geometric.nn.pool.radius_graph`` for graphs of
+    equal size (BenchMARL batches every env's N robots as one graph): used by
+    :class:`SwarmGnn` when torch_geometric has no compiled radius search (``pyg-lib`` or
+    ``torch-cluster``, which have no wheels on PyPI). O(N²) memory per graph.
+    """
+    import torch
+
+    counts = torch.bincount(batch)
+    n = int(counts[0])
+    if not bool((counts == n).all()):
+        raise ValueError("radius_edges needs graphs of equal size")
+    g = counts.numel()
+    p = pos.reshape(g, n, -1)
+    diff = p[:, :, None, :] - p[:, None, :, :]
+    adj = (diff * diff).sum(-1) <= float(r) * float(r)
+    if not loop:
+        adj &= ~torch.eye(n, dtype=torch.bool, device=pos.device)
+    gi, tgt, src = adj.nonzero(as_tuple=True)
+    return torch.stack([gi * n + src, gi * n + tgt])
+
+
+def _gnn_classes():
+    """``SwarmGnn`` and ``SwarmGnnConfig``, built on first use (BenchMARL's GNN needs PyG)."""
+    global SwarmGnn, SwarmGnnConfig
+    if "SwarmGnn" in globals():
+        return SwarmGnn, SwarmGnnConfig
+    from dataclasses import dataclass
+
+    import torch_geometric
+    import torch_geometric.nn.pool as pool
+    from benchmarl.models.gnn import Gnn, GnnConfig
+
+    class SwarmGnn(Gnn):
+        """BenchMARL's ``Gnn``; with ``topology="from_pos"`` and no compiled radius search in
+        torch_geometric, the visibility graph comes from :func:`radius_edges` (the same edge
+        set), swapped in for ``radius_graph`` only for the duration of a forward pass."""
+
+        def _forward(self, tensordict):
+            if self.topology != "from_pos" or torch_geometric.typing.WITH_RADIUS:
+                return super()._forward(tensordict)
+            original = pool.radius_graph
+            pool.radius_graph = radius_edges
+            try:
+                return super()._forward(tensordict)
+            finally:
+                pool.radius_graph = original
+
+    @dataclass
+    class SwarmGnnConfig(GnnConfig):
+        """``GnnConfig`` whose model is :class:`SwarmGnn`."""
+
+        @staticmethod
+        def associated_class():
+            return SwarmGnn
+
+    globals().update(SwarmGnn=SwarmGnn, SwarmGnnConfig=SwarmGnnConfig)
+    return SwarmGnn, SwarmGnnConfig
+
+
 def gnn_config(visibility_radius: float, dim: int = 2, **overrides: Any):
-    """BenchMARL's ``GnnConfig`` for a decentralized GNN policy on the visibility graph.
+    """BenchMARL GNN config for a decentralized policy on the visibility graph.
 
     Edges join robots within ``visibility_radius`` (built from ``("agents", "pos")`` at every
-    forward pass), edge features are the relative positions (and their norm), and the absolute
-    positions are kept out of the node features, so every robot's output depends only on what
-    it and its visible neighbours observe.
+    forward pass), edge features are the relative positions and their norm (``GATv2Conv``
+    takes edge features), and the absolute positions are kept out of the node features, so
+    every robot's output depends only on its own observation and those of the robots it sees.
     """
-    from benchmarl.models import GnnConfig
-    from torch_geometric.nn.conv import GraphConv
+    from torch_geometric.nn.conv import GATv2Conv
 
-    kw = dict(topology="from_pos", self_loops=False, gnn_class=GraphConv,
-              gnn_kwargs={"aggr": "add"}, position_key="pos", pos_features=dim,
-              velocity_key=None, vel_features=0, exclude_pos_from_node_features=True,
-              edge_radius=float(visibility_radius))
+    _, config_cls = _gnn_classes()
+    kw = dict(topology="from_pos", self_loops=False, gnn_class=GATv2Conv, gnn_kwargs={},
+              position_key="pos", pos_features=dim, velocity_key=None, vel_features=0,
+              exclude_pos_from_node_features=True, edge_radius=float(visibility_radius))
     kw.update(overrides)
-    return GnnConfig(**kw)
+    return config_cls(**kw)
