@@ -4,8 +4,8 @@ Every law is a pure function of the full state (positions ``(B, N, d)``, optiona
 ``(B, N)``) returning velocities ``(B, N, d)``; nothing is integrated here (see
 :mod:`baselines.simulate`). Each law is written once, as the composition of small kernels that
 take **relative** quantities, so that the decentralized policies of :mod:`baselines.policies`
-(which see only ``x_j - x_i`` of their neighbours and ``v_i - x_i`` of the closest obstacle
-point) call the very same code:
+(which see only ``x_j - x_i`` of their neighbours and ``p - x_i`` of the sensed obstacle
+points, nearest first) call the very same code:
 
 ===================================  ================================================  ========
 law                                  velocity of robot i                               source
@@ -36,7 +36,11 @@ decentralized robot carries no inside/outside bit, so both forms use ``x_i - v``
 
 ``saturated_aggregation`` with ``per_obstacle=True`` is the 4.1.4 *multiple virtual robots*
 reading (one virtual robot per sensed obstacle, summed); ``virtual_robot`` keeps only the
-closest one (4.2). With a single obstacle both coincide. ``virtual_robot(per_pair=True)`` is
+closest one (4.2). With a single sensed obstacle both coincide; with two, the sum is a smooth
+field across the gap between them while the closest point jumps on the gap's mid-line. The
+``obstacles`` scenario observes up to ``max_obstacle_points`` sensed points (nearest first),
+so the policies run either reading on the env and equal these laws while a robot senses at
+most that many obstacles. ``virtual_robot(per_pair=True)`` is
 the alternative 4.2 reading of theory §4.2.4 (per-pair saturation ``Σ_j k g/(1 + ||g||)``, which
 restores P1 but bounds the speed only by ``k·D_i``); the obstacle term is then saturated on its
 own, ``k u^o/(1 + ||u^o||)`` [U].

@@ -14,14 +14,18 @@ name                       desired velocity from robot i's observation          
 =========================  ==========================================================  ==================
 ``gazi_passino``           ``Σ_j g(x_i - x_j)`` over all others, Eq. (3.2.1)           ``max_neighbors = n-1``
 ``local_aggregation``      ``Σ_{j∈N_i} g(x_i - x_j)``, Eq. (3.3.37)                    neighbours
-``saturated_aggregation``  ``k u/(1+||u||)``, ``u = Σ g + u^o + goal``, Eq. (4.1.1)    neighbours
+``saturated_aggregation``  ``k u/(1+||u||)``, ``u = Σ g + Σ_p u^o + goal``, (4.1.1)  neighbours
 ``virtual_robot``          ``k (u + u^o)/(1+||u + u^o||)`` (theory §4.2), or per pair   neighbours
 ``swarm_path_following``   ``Σ_{j∈N_i} g + u_g`` (+ ``u^o``), Eq. (3.4.5)              ``guidance_velocity``
 =========================  ==========================================================  ==================
 
 Fields read: ``neighbor_rel_pos`` ``(K, d)`` (``x_j - x_i``), ``neighbor_mask`` ``(K,)``, and
-when present ``obstacle_rel_pos`` ``(d,)`` (``v_i - x_i``), ``obstacle_mask`` ``(1,)``,
-``goal_direction`` ``(d,)``, ``goal_distance`` ``(1,)``, ``guidance_velocity`` ``(d,)``.
+when present ``obstacle_rel_pos`` ``(K_o, d)`` (``p - x_i``, one sensed point per obstacle,
+nearest first; ``(d,)`` when K_o = 1), ``obstacle_mask`` ``(K_o,)``, ``goal_direction``
+``(d,)``, ``goal_distance`` ``(1,)``, ``guidance_velocity`` ``(d,)``. ``saturated_aggregation``
+sums the repulsion of every filled obstacle slot (theory §4.1.4: one virtual robot per sensed
+obstacle), ``virtual_robot`` uses slot 0, the closest point (theory §4.2); with K_o = 1 the
+two coincide. ``swarm_path_following`` sums every slot.
 
 Parameters default from the env (``interaction`` a, b, c, family; ``r`` = visibility radius;
 ``k`` = max speed; ``r_o`` = obstacle range) and are validated. What a policy cannot honour
@@ -310,16 +314,38 @@ class _ObstacleMixin:
                              f"{env_ro:g}; obstacles farther than that are not observed")
         self.params["r_o"] = r_o
         self.params["b_o"] = check_real("b_o", params.get("b_o", 5.0), low=0.0)
+        #: K_o, the observed obstacle slots (``obstacle_mask`` ``(K_o,)``; 0 without obstacles)
+        self.obstacle_slots = self.layout.shapes["obstacle_mask"][0] if self.obstacles_on else 0
+        if self.obstacles_on:
+            k, d = self.obstacle_slots, self.dim
+            want = [(k, d)] + ([(d,)] if k == 1 else [])
+            if self.layout.shapes["obstacle_mask"] != (k,) or \
+                    self.layout.shapes["obstacle_rel_pos"] not in want:
+                raise ValueError(f"{self.name}: obstacle fields must be 'obstacle_rel_pos' (K_o, d) "
+                                 f"(or (d,) when K_o = 1) and 'obstacle_mask' (K_o,), got "
+                                 f"{self.layout.shapes['obstacle_rel_pos']} and "
+                                 f"{self.layout.shapes['obstacle_mask']}")
         self.params["cutoff"] = check_choice("cutoff", params.get("cutoff", "smooth"), CUTOFFS)
 
-    def obstacle_term(self, fields) -> np.ndarray | None:
-        """``u_i^o`` of the observed virtual robot, or ``None`` without obstacle fields."""
+    def obstacle_term(self, fields, closest_only: bool = False) -> np.ndarray | None:
+        """``u_i^o`` of the observed virtual robots, or ``None`` without obstacle fields.
+
+        The sum of the repulsions of every observed slot (one virtual robot per sensed
+        obstacle, theory §4.1.4), or of slot 0 alone with ``closest_only`` (the single virtual
+        robot of theory §4.2: the scenario fills the slots nearest first).
+        """
         if not self.obstacles_on:
             return None
+        mask = np.asarray(fields["obstacle_mask"])
+        slots = mask.shape[-1]
         rel_o = np.asarray(fields["obstacle_rel_pos"], dtype=float)
-        active = np.asarray(fields["obstacle_mask"])[..., 0] > 0.5
-        return obstacle_repulsion(rel_o, active, self.params["b_o"], self.params["r_o"],
-                                  self.params["cutoff"])
+        rel_o = rel_o.reshape(mask.shape + (self.dim,))  # (..., d) when K_o = 1
+        active = mask > 0.5
+        if closest_only and slots > 1:
+            rel_o, active = rel_o[..., :1, :], active[..., :1]
+        rep = obstacle_repulsion(rel_o, active, self.params["b_o"], self.params["r_o"],
+                                 self.params["cutoff"])
+        return rep.sum(axis=-2)
 
     def _configure_goal(self, params) -> None:
         self.goal_on = self.has("goal_direction")
@@ -343,8 +369,12 @@ class SaturatedAggregationPolicy(_ObstacleMixin, BaselinePolicy):
 
     Parameters: ``k`` (saturation gain; default the env's max speed), ``r``, ``r_o``
     (default the env's obstacle range), ``b_o`` (5), ``cutoff`` (``"smooth"``/``"hard"``),
-    ``goal_gain`` (1 on a goal scenario, else 0), interaction overrides. The observation holds
-    only the closest obstacle point, so the 4.1.4 sum over sensed obstacles reduces to it.
+    ``goal_gain`` (1 on a goal scenario, else 0), interaction overrides. One virtual robot per
+    observed obstacle slot, summed (the 4.1.4 reading): it equals
+    ``laws.saturated_aggregation(per_obstacle=True)`` while a robot senses at most K_o
+    obstacles (the env's ``max_obstacle_points``). With K_o = 1 (the ``obstacles`` default)
+    only the closest point is observed and the law coincides with ``virtual_robot``; a
+    :class:`BaselineWarning` says so when the env can hold more obstacles than slots.
     The bounded (exponential) robot-robot repulsion does not keep robots apart when obstacles
     squeeze the swarm (theory §4.1.4): collisions between robots are possible in narrow passages.
     """
@@ -352,6 +382,8 @@ class SaturatedAggregationPolicy(_ObstacleMixin, BaselinePolicy):
     name = "saturated_aggregation"
     PARAMS = ("r", "k", "r_o", "b_o", "cutoff", "goal_gain")
     per_pair = False
+    #: sum every observed obstacle slot (4.1.4) rather than the closest one only (4.2)
+    per_obstacle: ClassVar[bool] = True
 
     def _configure(self, params):
         k = check_real("k", params.get("k", self.max_speed), low=0.0, low_open=True)
@@ -361,6 +393,17 @@ class SaturatedAggregationPolicy(_ObstacleMixin, BaselinePolicy):
         self.params["k"] = k
         self._configure_obstacles(params, need=False)
         self._configure_goal(params)
+        count = getattr(self.env_params, "obstacle_count", None)
+        if self.per_obstacle and self.obstacles_on and count is not None \
+                and count > self.obstacle_slots:
+            warnings.warn(f"{self.name}: the env observes at most max_obstacle_points="
+                          f"{self.obstacle_slots} of its {count} obstacles per robot, so the "
+                          "theory §4.1.4 sum over sensed obstacles keeps the nearest "
+                          f"{self.obstacle_slots}"
+                          + (" (with 1 it coincides with virtual_robot)"
+                             if self.obstacle_slots == 1 else "")
+                          + "; raise max_obstacle_points for the full law", BaselineWarning,
+                          stacklevel=4)
 
     def velocity(self, fields):
         k = self.params["k"]
@@ -368,18 +411,22 @@ class SaturatedAggregationPolicy(_ObstacleMixin, BaselinePolicy):
         goal = self.goal_term(fields)
         if goal is not None:
             u = u + goal
-        return saturated_law(u, k, self.obstacle_term(fields), u_pair_saturated=self.per_pair)
+        u_o = self.obstacle_term(fields, closest_only=not self.per_obstacle)
+        return saturated_law(u, k, u_o, u_pair_saturated=self.per_pair)
 
 
 class VirtualRobotPolicy(SaturatedAggregationPolicy):
     """The refined law of 4.2 with a single virtual robot (theory §4.2, §11.4-§11.5) [R].
 
-    As :class:`SaturatedAggregationPolicy` plus ``per_pair`` (``False``: saturation of the total
-    input, default; ``True``: per-pair saturation [U]).
+    As :class:`SaturatedAggregationPolicy`, but only the closest observed obstacle point acts
+    (slot 0; the scenario fills the slots nearest first), whatever the env's K_o; plus
+    ``per_pair`` (``False``: saturation of the total input, default; ``True``: per-pair
+    saturation [U]). It equals ``laws.virtual_robot`` on the env's state.
     """
 
     name = "virtual_robot"
     PARAMS = SaturatedAggregationPolicy.PARAMS + ("per_pair",)
+    per_obstacle = False
 
     def _configure(self, params):
         per_pair = params.get("per_pair", False)

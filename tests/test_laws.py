@@ -189,6 +189,22 @@ def test_batched_obstacle_layouts_mixing_kinds(rng):
                                rtol=1e-12, atol=1e-12)
 
 
+def test_the_two_obstacle_readings_differ_only_with_two_obstacles_sensed():
+    """4.1.4 sums a virtual robot per sensed obstacle, 4.2 keeps the closest: equal with one
+    obstacle in range, different with two (known answer at the middle of a gap: the two
+    repulsions cancel under 4.1.4, the closest one pushes under 4.2)."""
+    two = ObstacleSet(disc_centers=[[0.0, 0.0], [0.0, 2.0]], disc_radii=[0.5, 0.5])
+    pos = np.array([[[0.0, 1.0], [-1.2, -0.2], [6.0, 6.0]]])   # mid-gap, one disc, none
+    kw = dict(obstacles=two, obstacle_range=1.0, adjacency=np.zeros((3, 3), bool))
+    v41 = laws.saturated_aggregation(pos, EXP, 1.5, 0.5, per_obstacle=True, **kw)[0]
+    v42 = laws.virtual_robot(pos, EXP, 1.5, 0.5, **kw)[0]
+    np.testing.assert_allclose(v41[0], 0.0, atol=1e-12)
+    u = 5.0 * (1 / 0.25 - 1.0) * 0.5                 # b_o (1/ρ² - 1/r_o²) ρ at ρ = 0.5, upwards
+    np.testing.assert_allclose(v42[0], [0.0, 0.5 * u / (1 + u)], rtol=1e-12)  # tie: disc 0
+    np.testing.assert_array_equal(v41[1:], v42[1:])
+    assert np.linalg.norm(v41[1]) > 0 and np.all(v41[2] == 0)
+
+
 # ---------------------------------------------------------------------------------------------
 # properties
 # ---------------------------------------------------------------------------------------------

@@ -199,14 +199,15 @@ def obstacle_state(env, pol, seed, steps=400):
 
 
 @needs("obstacles")
+@pytest.mark.parametrize("k_o", [1, 9])
 @pytest.mark.parametrize("name, kw", [
     ("saturated_aggregation", {}), ("virtual_robot", {}), ("virtual_robot", {"per_pair": True}),
     ("virtual_robot", {"cutoff": "hard", "b_o": 2.0, "goal_gain": 0.5}),
-    ("virtual_robot", {"goal_gain": 0.0}),
+    ("virtual_robot", {"goal_gain": 0.0}), ("saturated_aggregation", {"cutoff": "hard"}),
 ])
-def test_policy_equals_pure_law_on_obstacles(name, kw):
+def test_policy_equals_pure_law_on_obstacles(name, kw, k_o):
     env = swarm_marl.parallel_env("obstacles", n_agents=8, max_neighbors=7, n_discs=8,
-                                  obstacle_range=1.0)
+                                  obstacle_range=1.0, max_obstacle_points=k_o)
     pol = quiet_make(name, env, **kw)
     obs = obstacle_state(env, quiet_make("virtual_robot", env), seed=1)
     st, p, sc = env.swarm_state, env.params, env.scenario
@@ -217,14 +218,105 @@ def test_policy_equals_pure_law_on_obstacles(name, kw):
     common = dict(obstacles=sc.obstacle_set(st), obstacle_range=pol.params["r_o"],
                   obstacle_gain=pol.params["b_o"], cutoff=pol.params["cutoff"], extra_input=extra)
     if name == "saturated_aggregation":
-        # the observation holds only the closest obstacle point: the 4.2 reading
+        # K_o = 9 slots hold every sensed obstacle (8 discs + 1 wall): the 4.1.4 sum; one
+        # slot holds only the closest point: the 4.2 reading
         v_pure = laws.saturated_aggregation(st.pos, p.interaction, p.visibility_radius,
-                                            pol.params["k"], per_obstacle=False, **common)
+                                            pol.params["k"], per_obstacle=k_o > 1, **common)
     else:
         v_pure = laws.virtual_robot(st.pos, p.interaction, p.visibility_radius, pol.params["k"],
                                     per_pair=pol.params["per_pair"], **common)
     v_pol = pol.velocity(pol.fields(obs_array(env, obs)))
     assert_same_velocity(v_pol, v_pure[0])
+    acts = pol.act(obs)
+    want = velocity_to_action(v_pure[0], p.saturation, p.max_speed)
+    np.testing.assert_allclose(np.stack([acts[a] for a in env.agents]), want, atol=2e-6)
+
+
+def _two_readings(env_or_scenario):
+    return (quiet_make("saturated_aggregation", env_or_scenario),
+            quiet_make("virtual_robot", env_or_scenario))
+
+
+@needs("obstacles")
+def test_the_two_readings_on_the_clustered_scene_equal_their_pure_laws():
+    """§4.1.4 (every sensed obstacle) and §4.2 (the closest one) on the env's observation are
+    the pure laws on the true state; they differ exactly for the robots sensing two or more."""
+    env = swarm_marl.parallel_env("obstacles", n_agents=10, max_neighbors=9, n_discs=6, n_walls=0,
+                                  obstacle_layout="clustered", max_obstacle_points=6)
+    sat, vr = _two_readings(env)
+    obs, _ = env.reset(seed=3)
+    sl = env.observation_layout.slices["obstacle_mask"]
+    compared = {1: 0, 2: 0}
+    for _ in range(800):
+        o = obs_array(env, obs)
+        count = o[:, sl].sum(axis=-1)
+        if count.max() >= 2:
+            st, p, sc = env.swarm_state, env.params, env.scenario
+            rel = np.asarray(p.goal) - st.pos
+            dist = np.linalg.norm(rel, axis=-1, keepdims=True)
+            common = dict(obstacles=sc.obstacle_set(st), obstacle_range=p.obstacle_range,
+                          extra_input=laws.goal_input(rel / dist, 1.0,
+                                                      np.minimum(dist, p.goal_distance_clip)))
+            args = (st.pos, p.interaction, p.visibility_radius, p.max_speed)
+            v_41 = laws.saturated_aggregation(*args, per_obstacle=True, **common)[0]
+            v_42 = laws.virtual_robot(*args, **common)[0]
+            a_sat, a_vr = sat.act_batch(o), vr.act_batch(o)
+            np.testing.assert_allclose(a_sat, velocity_to_action(v_41, p.saturation, p.max_speed),
+                                       atol=2e-6)
+            np.testing.assert_allclose(a_vr, velocity_to_action(v_42, p.saturation, p.max_speed),
+                                       atol=2e-6)
+            one = count <= 1
+            np.testing.assert_array_equal(a_sat[one], a_vr[one])
+            # a second obstacle near the edge of r_o adds little (the smooth cut-off), but it acts
+            assert np.all(np.abs(a_sat[~one] - a_vr[~one]).max(axis=-1) > 1e-5)
+            compared[1] += int(one.sum())
+            compared[2] += int((~one).sum())
+            if compared[2] >= 10:
+                break
+        obs, *_ = env.step(sat.act(obs))
+    assert compared[2] >= 10 and compared[1] > 0
+
+
+@needs("obstacles")
+def test_two_obstacles_in_range_make_the_readings_differ_one_does_not():
+    from swarm_marl.scenarios import make_scenario
+
+    discs = {"disc_centers": [[5.0, 0.0], [5.0, 2.0]], "disc_radii": [0.5, 0.5]}
+    sc = make_scenario("obstacles", n_agents=3, obstacles=discs, obstacle_range=1.0,
+                       max_obstacle_points=2, goal=(12.0, 1.0))
+    pos = np.array([[5.0, 1.1],     # mid-gap: 0.6 from disc 0, 0.4 from disc 1: both sensed
+                    [3.8, -0.2],    # disc 0 only (0.72; disc 1 is 2.35 away)
+                    [0.0, 1.0]])    # none
+    _, _, fields = sc.reset(np.random.default_rng(0), 1, {"initial_positions": pos})
+    assert fields["obstacle_mask"][0].sum(axis=-1).tolist() == [2, 1, 0]
+    o = sc.layout.flatten(fields)[0]
+    sat, vr = _two_readings(sc)
+    a_sat, a_vr = sat.act_batch(o), vr.act_batch(o)
+    assert np.abs(a_sat[0] - a_vr[0]).max() > 0.05
+    np.testing.assert_array_equal(a_sat[1:], a_vr[1:])
+    # known answer for robot 0: the two smooth repulsions b_o (1/ρ² - 1/r_o²)(x - v)
+    rep = lambda q: -q * 5.0 * max(1.0 / (q @ q) - 1.0, 0.0)  # noqa: E731
+    u_near, u_far = rep(np.array([0.0, 0.4])), rep(np.array([0.0, -0.6]))   # discs 1, 0
+    f = sat.fields(o)
+    u = sat.neighbor_term(f)[0] + sat.goal_term(f)[0]
+    k = sc.params.max_speed
+    sat_law = lambda w: k * w / (1 + np.linalg.norm(w))  # noqa: E731
+    np.testing.assert_allclose(sat.velocity(f)[0], sat_law(u + u_near + u_far), rtol=1e-5)
+    np.testing.assert_allclose(vr.velocity(f)[0], sat_law(u + u_near), rtol=1e-5)
+
+
+@needs("obstacles")
+def test_saturated_aggregation_warns_when_slots_can_truncate_the_sum():
+    default = swarm_marl.parallel_env("obstacles", n_agents=8, max_neighbors=7)
+    with pytest.warns(BaselineWarning, match="max_obstacle_points=1 .*coincides with virtual_robot"):
+        baselines.make("saturated_aggregation", default)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BaselineWarning)
+        baselines.make("virtual_robot", default)                 # the closest point is all it needs
+        enough = swarm_marl.parallel_env("obstacles", n_agents=8, max_neighbors=7,
+                                         max_obstacle_points=5)  # 4 discs + 1 wall
+        pol = baselines.make("saturated_aggregation", enough)
+    assert pol.obstacle_slots == 5
 
 
 @needs("path_following")

@@ -297,7 +297,8 @@ def test_random_layouts_clear_start_and_goal(dim, rng):
 
 def test_observations_stay_inside_the_declared_space(rng):
     for kw in ({}, {"saturation": "box", "obstacle_range": 0.7}, {"dim": 3},
-               {"saturation": "smooth", "n_agents": 5}):
+               {"saturation": "smooth", "n_agents": 5}, {"max_obstacle_points": 4},
+               {"max_obstacle_points": 3, "dim": 3}):
         env = obstacles_v0.parallel_env(n_discs=10, n_walls=3, field_half_width=4.0, **kw)
         space = env.observation_space(env.possible_agents[0])
         obs, _ = env.reset(seed=int(rng.integers(1000)))
@@ -386,3 +387,209 @@ def test_fixed_layout_start_is_resampled_outside_obstacles():
                         obstacles={"disc_centers": [[0.0, 0.0]], "disc_radii": [5.0]})
     with pytest.raises(ValueError, match="outside the obstacles"):
         bad.reset(np.random.default_rng(0), 1)
+
+
+# ---------------------------------------------------------------------------------------------
+# every sensed obstacle: K_o = max_obstacle_points slots (theory §4.1.4)
+# ---------------------------------------------------------------------------------------------
+V0_FIELDS = [("velocity", (2,)), ("obstacle_rel_pos", (2,)), ("obstacle_mask", (1,)),
+             ("goal_direction", (2,)), ("goal_distance", (1,)), ("neighbor_count", (1,)),
+             ("neighbor_rel_pos", (7, 2)), ("neighbor_rel_vel", (7, 2)), ("neighbor_mask", (7,))]
+
+
+def _reference_points(obs: ObstacleSet, pos: np.ndarray, r_o: float, k: int):
+    """Slow loops: per robot and obstacle the nearest boundary sample; the sensed ones sorted."""
+    singles = []
+    for c, r in zip(np.reshape(obs.disc_centers, (-1, 2)), np.ravel(obs.disc_radii), strict=True):
+        singles.append(ObstacleSet(disc_centers=[c], disc_radii=[r]))
+    for lo, hi in zip(np.reshape(obs.box_lows, (-1, 2)), np.reshape(obs.box_highs, (-1, 2)),
+                      strict=True):
+        singles.append(ObstacleSet(box_lows=[lo], box_highs=[hi]))
+    for a, b, w in zip(np.reshape(obs.wall_starts, (-1, 2)), np.reshape(obs.wall_ends, (-1, 2)),
+                       np.ravel(obs.wall_half_widths), strict=True):
+        singles.append(ObstacleSet(wall_starts=[a], wall_ends=[b], wall_half_widths=[w]))
+    samples = [_boundary_samples(s) for s in singles]
+    rel = np.zeros((len(pos), k, 2))
+    mask = np.zeros((len(pos), k))
+    for i, x in enumerate(pos):
+        found = []
+        for smp in samples:
+            d = np.linalg.norm(smp - x, axis=1)
+            j = int(np.argmin(d))
+            if d[j] <= r_o:
+                found.append((d[j], smp[j] - x))
+        found.sort(key=lambda t: t[0])
+        for slot, (_, v) in enumerate(found[:k]):
+            rel[i, slot], mask[i, slot] = v, 1.0
+    return rel, mask
+
+
+def test_default_layout_is_the_v0_layout():
+    for kw in ({}, {"max_obstacle_points": 1}):
+        sc = make_scenario("obstacles", n_agents=8, **kw)
+        assert [(f.name, f.shape) for f in sc.layout.fields] == V0_FIELDS
+    sc = make_scenario("obstacles", n_agents=8, max_obstacle_points=3)
+    assert sc.layout.shapes["obstacle_rel_pos"] == (3, 2)
+    assert sc.layout.shapes["obstacle_mask"] == (3,)
+    assert [f.name for f in sc.layout.fields] == [n for n, _ in V0_FIELDS]
+    r_o = sc.params.obstacle_range
+    for f in sc.layout.fields[1:3]:
+        assert (f.low, f.high) == ((-r_o, r_o) if f.name == "obstacle_rel_pos" else (0.0, 1.0))
+    assert np.all(np.isfinite(sc.layout.low)) and np.all(np.isfinite(sc.layout.high))
+
+
+def test_obstacle_points_one_per_sensed_obstacle_nearest_first():
+    r_o, k = 1.2, 3
+    sc = make_scenario("obstacles", n_agents=6, obstacles=LAYOUT, obstacle_range=r_o,
+                       max_obstacle_points=k)
+    pos = np.array([
+        [5.05, -1.95],   # disc 0 (0.95) and the box (1.05): two, the disc first
+        [6.6, -3.2],     # the box only (0.6; disc 0 is 2.58 away)
+        [9.2, 1.2],      # the wall only (0.6; disc 1 is 1.66 away)
+        [3.5, 0.2],      # disc 0 only (0.51)
+        [0.0, 0.0],      # nothing within r_o: zeros, masked
+        [9.2, 2.6],      # disc 1 (0.77) and the wall's end cap (0.8): two, the disc first
+    ])
+    _, _, obs = sc.reset(np.random.default_rng(0), 1, {"initial_positions": pos})
+    ref_rel, ref_mask = _reference_points(sc.params.obstacles, pos, r_o, k)
+    np.testing.assert_array_equal(obs["obstacle_mask"][0], ref_mask)
+    np.testing.assert_allclose(obs["obstacle_rel_pos"][0], ref_rel, atol=2e-3)
+    assert ref_mask.sum(axis=1).tolist() == [2, 1, 1, 1, 0, 2]
+    assert np.all(obs["obstacle_rel_pos"][0][ref_mask == 0] == 0.0)
+    # nearest first: the slots' distances do not decrease
+    dist = np.linalg.norm(obs["obstacle_rel_pos"][0], axis=-1)
+    for d, m in zip(dist, ref_mask > 0, strict=True):
+        assert np.all(np.diff(d[m]) >= 0) and m.tolist() == sorted(m.tolist(), reverse=True)
+
+
+def test_obstacle_points_match_bruteforce_on_random_layouts(rng):
+    r_o, k = 1.5, 4
+    sc = make_scenario("obstacles", n_agents=12, obstacle_range=r_o, n_discs=6, n_walls=3,
+                       obstacle_layout="clustered", max_obstacle_points=k)
+    state, _, _ = sc.reset(rng, 2)
+    for b in range(2):
+        lay = sc.obstacles_for(state, b)
+        centres = np.concatenate([lay.disc_centers, 0.5 * (lay.wall_starts + lay.wall_ends)])
+        i = 0
+        while i < 12:
+            x = centres[rng.integers(len(centres))] + rng.uniform(-2.0, 2.0, 2)
+            if closest_boundary(lay, x[None])[1][0] > 0.02:
+                state.pos[b, i] = x
+                i += 1
+    obs = sc.observe(state, sc.perceive(state))
+    multi = 0
+    for b in range(2):
+        ref_rel, ref_mask = _reference_points(sc.obstacles_for(state, b), state.pos[b], r_o, k)
+        np.testing.assert_array_equal(obs["obstacle_mask"][b], ref_mask)
+        np.testing.assert_allclose(obs["obstacle_rel_pos"][b], ref_rel, atol=2e-3)
+        multi += int((ref_mask.sum(axis=1) >= 2).sum())
+    assert multi > 0                                 # several obstacles per robot exercised
+
+
+def test_more_sensed_obstacles_than_slots_keeps_the_nearest():
+    discs = {"disc_centers": [[5.0, 0.0], [5.0, 1.6], [5.0, -1.7]], "disc_radii": [0.5] * 3}
+    pos = np.array([[5.0, 0.8], [0.0, 0.0]])       # 0.3, 0.3 and 2.0 from the three discs
+    full = make_scenario("obstacles", n_agents=2, obstacles=discs, obstacle_range=2.0,
+                         max_obstacle_points=3)
+    two = make_scenario("obstacles", n_agents=2, obstacles=discs, obstacle_range=2.0,
+                        max_obstacle_points=2)
+    _, _, of = full.reset(np.random.default_rng(0), 1, {"initial_positions": pos})
+    _, _, o2 = two.reset(np.random.default_rng(0), 1, {"initial_positions": pos})
+    assert of["obstacle_mask"][0, 0].tolist() == [1, 1, 1]
+    # equal distances: the lower index first (disc 0 below, disc 1 above)
+    np.testing.assert_allclose(of["obstacle_rel_pos"][0, 0], [[0, -0.3], [0, 0.3], [0, -2.0]],
+                               atol=1e-12)
+    np.testing.assert_array_equal(o2["obstacle_rel_pos"][0, 0], of["obstacle_rel_pos"][0, 0, :2])
+    assert o2["obstacle_mask"][0, 0].tolist() == [1, 1]
+    assert of["obstacle_mask"][0, 1].tolist() == [0, 0, 0]
+
+
+def test_slot_zero_is_the_v0_observation_and_nothing_else_changes(rng):
+    kw = dict(n_agents=8, n_discs=8, n_walls=2)
+    one = make_scenario("obstacles", **kw)
+    many = make_scenario("obstacles", max_obstacle_points=5, **kw)
+    s1, _, _ = one.reset(np.random.default_rng(2), 3)
+    s5, _, _ = many.reset(np.random.default_rng(2), 3)
+    sensed = 0
+    for _ in range(150):
+        act = np.clip(rng.uniform(-1, 1, s1.pos.shape) + [0.7, 0.0], -1, 1)
+        r1, r5 = one.step(s1, act), many.step(s5, act)
+        s1, s5 = r1.state, r5.state
+        np.testing.assert_array_equal(r1.state.pos, r5.state.pos)
+        np.testing.assert_array_equal(r1.obs["obstacle_rel_pos"], r5.obs["obstacle_rel_pos"][..., 0, :])
+        np.testing.assert_array_equal(r1.obs["obstacle_mask"][..., 0], r5.obs["obstacle_mask"][..., 0])
+        np.testing.assert_array_equal(r1.reward, r5.reward)
+        for key in r1.metrics:
+            np.testing.assert_array_equal(r1.metrics[key], r5.metrics[key])
+        sensed += int(r5.obs["obstacle_mask"][..., 1:].sum())
+    assert sensed > 0
+
+
+def test_obstacle_slots_in_the_pettingzoo_spaces():
+    parallel_api_test(obstacles_v0.parallel_env(n_agents=4, max_obstacle_points=3,
+                                                obstacle_layout="clustered"), num_cycles=30)
+    parallel_api_test(obstacles_v0.parallel_env(n_agents=4, obs_mode="dict", obstacles=LAYOUT,
+                                                max_obstacle_points=2), num_cycles=20)
+    env = obstacles_v0.parallel_env(n_agents=4, n_discs=0, n_walls=0, max_obstacle_points=3)
+    obs, _ = env.reset(seed=0)
+    lay = env.observation_layout
+    for o in obs.values():
+        f = lay.unflatten(o)
+        assert np.all(f["obstacle_mask"] == 0) and np.all(f["obstacle_rel_pos"] == 0)
+    space = env.observation_space(env.possible_agents[0])
+    assert space.dtype == np.float32 and np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))
+
+
+# ---------------------------------------------------------------------------------------------
+# the clustered layout
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("dim", [2, 3])
+def test_clustered_layout_packs_discs_across_the_route(dim, rng):
+    sc = make_scenario("obstacles", n_agents=10, dim=dim, obstacle_layout="clustered",
+                       n_discs=6, n_walls=1, disc_radius_range=(0.3, 0.6))
+    p = sc.params
+    state, _, _ = sc.reset(rng, 32)
+    ex = state.extras
+    c, r = ex["obstacle_disc_centers"], ex["obstacle_disc_radii"]
+    assert c.shape == (32, 6, dim) and ex["obstacle_wall_starts"].shape == (32, 1, dim)
+    gap = max(p.safety_margin, p.collision_distance)
+    sep = np.linalg.norm(c[:, :, None] - c[:, None], axis=-1) - r[:, :, None] - r[:, None]
+    off = ~np.eye(6, dtype=bool)
+    assert np.all(sep[:, off] >= gap)                    # no overlap, a gap of at least `gap`
+    start, goal, s = np.asarray(p.start_center), np.asarray(p.goal), p.spread
+    _, d_box = box_query(c.reshape(-1, dim)[:, None], (start - s)[None], (start + s)[None])
+    assert np.all(d_box[:, 0, 0] > r.ravel() + gap)
+    assert np.all(np.linalg.norm(c - goal, axis=-1) > p.goal_radius + r + gap)
+    # compact: every centre within 2 R_c of the cluster's mean, and the route crosses it
+    mean = c.mean(axis=1, keepdims=True)
+    assert np.all(np.linalg.norm(c - mean, axis=-1) <= 2 * p.cluster_radius)
+    e = (goal - start) / np.linalg.norm(goal - start)
+    lateral = (mean[:, 0] - start) - ((mean[:, 0] - start) @ e)[:, None] * e
+    assert np.all(np.linalg.norm(lateral, axis=-1) <= 2 * p.cluster_radius)
+    assert not np.allclose(c[0], c[1])                   # one layout per swarm
+    res = _step_zero(sc, state)
+    assert np.all(res.metrics["contacts"] == 0)
+    again, _, _ = sc.reset(np.random.default_rng(7), 2)
+    twice, _, _ = sc.reset(np.random.default_rng(7), 2)
+    np.testing.assert_array_equal(again.extras["obstacle_disc_centers"],
+                                  twice.extras["obstacle_disc_centers"])
+
+
+@pytest.mark.parametrize("kw, name", [
+    ({"max_obstacle_points": 0}, "max_obstacle_points"),
+    ({"max_obstacle_points": 65}, "max_obstacle_points"),
+    ({"max_obstacle_points": 2.5}, "max_obstacle_points"),
+    ({"obstacle_layout": "grid"}, "obstacle_layout"),
+    ({"obstacle_layout": "clustered", "obstacles": LAYOUT}, "obstacle_layout"),
+    ({"cluster_radius": 0.0}, "cluster_radius"),
+])
+def test_invalid_obstacle_point_params_raise_naming_the_parameter(kw, name):
+    with pytest.raises(ValueError, match=name):
+        make_scenario("obstacles", **kw)
+
+
+def test_a_cluster_that_cannot_hold_its_discs_raises():
+    sc = make_scenario("obstacles", n_agents=5, obstacle_layout="clustered", n_discs=30,
+                       cluster_radius=0.5, max_init_tries=5)
+    with pytest.raises(ValueError, match="cluster_radius"):
+        sc.reset(np.random.default_rng(0), 1)

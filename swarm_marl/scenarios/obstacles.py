@@ -8,10 +8,13 @@ Description
 migrate as a cohesive swarm to a goal region (a ball of radius ``goal_radius`` around
 ``goal``) through a field of static disc and wall obstacles. Each robot senses the obstacle
 boundary only within its obstacle-sensing range r_o = ``obstacle_range`` (<= r): it observes
-the closest sensed boundary point v_i, the "virtual robot" of thesis Sec. 4.2 (docs/theory.md §4.2,
+the closest boundary point of each sensed obstacle, up to K_o = ``max_obstacle_points`` of them,
+nearest first, so slot 0 is the "virtual robot" v_i of thesis Sec. 4.2 (docs/theory.md §4.2,
 §11.4). Obstacles farther than r_o from a robot are invisible to it (theory §10.6). The analytic
-baselines use the saturated law with one repulsive virtual robot per robot (theory §4.2) plus a
-goal attraction; learners get the same observations.
+baselines are the saturated law with one repulsive virtual robot per sensed obstacle
+(``saturated_aggregation``, theory §4.1.4) and with the closest one only (``virtual_robot``,
+theory §4.2), each plus a goal attraction; learners get the same observations. With the default
+K_o = 1 only the closest point is observed and the two coincide.
 
 By default every swarm gets its own seeded random layout of ``n_discs`` discs and
 ``n_walls`` walls, placed in a corridor between the start box and the goal region and never
@@ -23,6 +26,14 @@ direction, saturated at k) reached the goal in 97 of 100 random layouts, after a
 about 400 steps (20 s; n = 30: 92 of 100, about 550 steps) within ``max_cycles`` = 800.
 Pass ``obstacles`` (an :class:`~swarm_marl.core.ObstacleSet` or a dict of its fields) for a
 fixed layout shared by all swarms.
+
+``obstacle_layout="clustered"`` packs the ``n_discs`` discs instead into one cluster across the
+route (centres in a ball of radius ``cluster_radius`` midway between start and goal, shifted
+sideways so the straight route crosses it, gaps >= ``max(safety_margin, collision_distance)``),
+seeded per swarm. Robots in the gaps sense two or three discs at once, which is where the two
+readings differ: the 4.1.4 sum is smooth across a gap (the repulsions of facing discs cancel
+at its middle), while the closest point jumps from one disc to the other on the gap's mid-line,
+so ``virtual_robot`` chatters there (README, "obstacles: the clustered scene").
 
 Action space
 ------------
@@ -39,9 +50,13 @@ slices), or the dict form with ``obs_mode="dict"``:
 field                   shape       bounds             meaning
 ======================  ==========  =================  =============================================
 ``velocity``            (d,)        [-k, k]            own velocity applied in the last step
-``obstacle_rel_pos``    (d,)        [-r_o, r_o]        v_i - x_i: closest obstacle boundary point,
-                                                       relative, if within r_o; else 0
-``obstacle_mask``       (1,)        [0, 1]             1 when an obstacle boundary is within r_o
+``obstacle_rel_pos``    (K_o, d)    [-r_o, r_o]        p - x_i for the closest boundary point p of
+                                                       each obstacle within r_o, one slot per
+                                                       obstacle, nearest first; 0 in empty slots.
+                                                       Shape (d,) when K_o = 1 (the v0 layout):
+                                                       v_i - x_i, the closest point
+``obstacle_mask``       (K_o,)      [0, 1]             1 for a filled slot (an obstacle within
+                                                       r_o), 0 for an empty one
 ``goal_direction``      (d,)        [-1, 1]            unit vector from the robot to the goal
                                                        centre (0 exactly at the centre)
 ``goal_distance``       (1,)        [0, D]             distance to the goal centre, clipped at D
@@ -53,7 +68,10 @@ field                   shape       bounds             meaning
 
 "Within r_o" means signed distance to the boundary <= r_o (non-strict, as for the proximity
 graph); a robot inside an obstacle (signed distance < 0) also senses it. Robots are points for
-obstacle contact (the signed distance is measured from the robot's position).
+obstacle contact (the signed distance is measured from the robot's position). Slots are sorted
+by signed distance (ties: the lower obstacle index, discs before boxes before walls); with more
+than K_o obstacles in range the farthest are left out. Relative positions are clipped to
+``[-r_o, r_o]``, which only matters deep inside an obstacle.
 
 Rewards
 -------
@@ -99,11 +117,21 @@ All :class:`~swarm_marl.scenarios.base.ScenarioParams` fields (as in ``aggregati
 * ``obstacle_range=None`` (r_o, 0 < r_o <= visibility_radius; default ``visibility_radius / 3``,
   1.0 at r = 3), ``safety_margin=None`` (0 <= m <= r_o; default ``0.3·r_o``, 0.3 at r = 3),
   ``contact_penalty=10.0``;
-* ``goal_distance_clip=None`` (D; default ``2(||goal - start_center|| + s·sqrt(d))``).
+* ``goal_distance_clip=None`` (D; default ``2(||goal - start_center|| + s·sqrt(d))``);
+* ``max_obstacle_points=1`` (K_o, 1..64): observed obstacle points per robot;
+* ``obstacle_layout="random"`` (or ``"clustered"``, with ``obstacles=None`` only),
+  ``cluster_radius=2.5``: the generated layout.
 
 Version history
 ---------------
 * v0: initial release.
+* v0 (not bumped): ``max_obstacle_points`` (K_o) observes one point per sensed obstacle
+  (theory §4.1.4), and ``obstacle_layout="clustered"`` adds the clustered scene. The default
+  K_o = 1 gives the v0 observation exactly (same field names, shapes, bounds and values; the
+  same dynamics, rewards, metrics and random layouts), so nothing an existing user or a
+  trained model sees changes, which is why the version (bumped when dynamics, observations
+  or rewards change) stays 0. K_o > 1 is opt-in: ``obstacle_rel_pos`` becomes (K_o, d) and
+  ``obstacle_mask`` (K_o,), with the v0 values in slot 0.
 """
 
 from __future__ import annotations
@@ -114,7 +142,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from swarm_marl.core._validate import check_array, check_int, check_real
+from swarm_marl.core._validate import check_array, check_choice, check_int, check_real
 from swarm_marl.core.context import LocalGraph
 from swarm_marl.core.geometry import barycenter
 from swarm_marl.core.obstacles import ObstacleSet, box_query, closest_boundary, sense_obstacles
@@ -122,13 +150,22 @@ from swarm_marl.scenarios.base import ObsField, Scenario, ScenarioParams, SwarmS
 from swarm_marl.scenarios.registry import register
 
 __all__ = [
+    "OBSTACLE_LAYOUTS",
     "ObstaclesParams",
     "Obstacles",
     "clearance_term",
+    "clustered_obstacle_field",
     "random_obstacle_field",
     "resolve_obstacle_set",
     "resolve_sensing",
+    "sense_obstacle_points",
 ]
+
+#: generated layouts (``obstacle_layout``): a random field, or a cluster of discs across the route
+OBSTACLE_LAYOUTS = ("random", "clustered")
+
+#: the largest ``max_obstacle_points`` (K_o) accepted
+MAX_OBSTACLE_POINTS = 64
 
 #: keys of the per-swarm obstacle arrays in ``SwarmState.extras`` (leading axis B)
 OBSTACLE_EXTRAS = {
@@ -156,6 +193,48 @@ def clearance_term(signed_distance: np.ndarray, safety_margin: float,
         frac = (safety_margin - np.where(inside, sd, safety_margin)) / safety_margin
         out = np.where(inside, -frac * frac, out)
     return np.where(sd <= 0, -float(contact_penalty), out)
+
+
+def sense_obstacle_points(obstacles: ObstacleSet, pos: np.ndarray, obstacle_range: float,
+                          max_points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Up to ``K = max_points`` sensed obstacle points per robot, one per obstacle, nearest first.
+
+    The virtual robots of theory §4.1.4 (one per sensed obstacle): for every obstacle whose
+    signed distance to robot i is ``<= r_o`` its closest boundary point p, as ``p - x_i``. Slots
+    are sorted by signed distance (ties: the lower obstacle index, discs, boxes, walls, as
+    :func:`~swarm_marl.core.obstacles.closest_obstacle`), so slot 0 is the single virtual robot
+    of theory §4.2, exactly the point of
+    :func:`~swarm_marl.core.obstacles.sense_obstacles`. Unused slots (fewer than K obstacles
+    sensed) are 0 and masked; with more than K sensed the farthest ones are dropped.
+
+    Args:
+        obstacles: the obstacle field (shared or with leading batch axes matching ``pos``).
+        pos: robot positions ``(..., N, d)``.
+        obstacle_range: sensing range r_o.
+        max_points: K >= 1.
+
+    Returns:
+        ``(rel, sensed, signed_distance)``: ``p - x_i`` ``(..., N, K, d)`` (0 in unused slots,
+        clipped to ``[-r_o, r_o]`` as in ``sense_obstacles``), the boolean ``(..., N, K)`` mask,
+        and the signed distance to the closest obstacle ``(..., N)`` (``+inf`` with none).
+    """
+    pos = np.asarray(pos, dtype=float)
+    pts, sd = obstacles.query(pos)
+    m = sd.shape[-1]
+    k = int(max_points)
+    lead = sd.shape[:-1]
+    rel = np.zeros(lead + (k, pos.shape[-1]))
+    sensed = np.zeros(lead + (k,), bool)
+    if m == 0:
+        return rel, sensed, np.full(lead, np.inf)
+    kk = min(k, m)
+    order = np.argsort(sd, axis=-1, kind="stable")[..., :kk]
+    sd_k = np.take_along_axis(sd, order, axis=-1)
+    pts_k = np.take_along_axis(pts, order[..., None], axis=-2)
+    near = sd_k <= obstacle_range
+    sensed[..., :kk] = near
+    rel[..., :kk, :] = np.where(near[..., None], pts_k - pos[..., None, :], 0.0)
+    return np.clip(rel, -obstacle_range, obstacle_range), sensed, sd_k[..., 0]
 
 
 def resolve_sensing(obstacle_range: float | None, safety_margin: float | None,
@@ -286,6 +365,97 @@ def random_obstacle_field(rng: np.random.Generator, batch: int, *, dim: int, n_d
     }
 
 
+def clustered_obstacle_field(rng: np.random.Generator, batch: int, *, dim: int, n_discs: int,
+                             start_center: np.ndarray, start_half: float, goal: np.ndarray,
+                             goal_radius: float, cluster_radius: float,
+                             disc_radius_range: tuple[float, float], gap: float,
+                             max_tries: int = 100) -> dict[str, np.ndarray]:
+    """Seeded clusters of discs across the route, one per swarm (``obstacle_layout="clustered"``).
+
+    The cluster's centre lies on the start→goal axis, midway along the free stretch between the
+    start box ``[start − h, start + h]^d`` and the goal ball, shifted sideways by an offset
+    uniform in the ball of radius R_c = ``cluster_radius`` of the orthogonal complement, so the
+    straight route crosses the cluster, mostly off-centre. Disc centres are uniform in the ball
+    of radius R_c around it, radii uniform in ``disc_radius_range``; discs are placed one after
+    another and each is resampled (vectorized over swarms) until it keeps a boundary gap
+    ``>= gap`` to the discs already placed and stays clear of the start box and the goal ball
+    (as in :func:`random_obstacle_field`); a swarm whose cluster jams starts it again. The gaps
+    between neighbouring discs are mostly narrower than 2 r_o, so a robot between them senses
+    two or more discs at once.
+
+    Returns:
+        ``{ObstacleSet field: array with leading axis batch}`` (discs only; boxes and walls empty).
+
+    Raises:
+        ValueError: when a disc cannot be placed in ``max_tries`` rounds.
+    """
+    start = np.asarray(start_center, float)
+    goal = np.asarray(goal, float)
+    axis = goal - start
+    length = float(np.linalg.norm(axis))
+    e = axis / length
+    perp = _perp_basis(e)
+    near = start_half * float(np.abs(e).sum())  # the start box's extent along the axis
+    mid = 0.5 * (near + length - goal_radius)
+    # lateral offset uniform in the (d-1)-ball of radius R_c: the route meets the cluster
+    lat = rng.normal(size=(batch, dim - 1))
+    lat /= np.maximum(np.linalg.norm(lat, axis=-1, keepdims=True), 1e-12)
+    lat *= cluster_radius * rng.uniform(0.0, 1.0, (batch, 1)) ** (1.0 / (dim - 1))
+    centre = start + mid * e + lat @ perp                                    # (B, d)
+    radii = rng.uniform(*disc_radius_range, (batch, n_discs))
+    discs = np.zeros((batch, n_discs, dim))
+
+    def sample(rows: np.ndarray) -> np.ndarray:
+        u = rng.normal(size=(rows.size, dim))
+        u /= np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-12)
+        rad = cluster_radius * rng.uniform(0.0, 1.0, rows.size) ** (1.0 / dim)
+        return centre[rows] + rad[:, None] * u
+
+    def bad_rows(rows: np.ndarray, j: int, c: np.ndarray) -> np.ndarray:
+        r = radii[rows, j]
+        _, d_box = box_query(c[:, None, :], (start - start_half)[None], (start + start_half)[None])
+        d_goal = np.linalg.norm(c - goal, axis=-1) - goal_radius
+        bad = (d_box[:, 0, 0] <= r + gap) | (d_goal <= r + gap)
+        if j:
+            sep = np.linalg.norm(c[:, None, :] - discs[rows, :j], axis=-1)
+            bad |= (sep < r[:, None] + radii[rows, :j] + gap).any(axis=-1)
+        return bad
+
+    # discs one after another, up to max_tries samples each; a swarm whose cluster jams (no
+    # room left for the next disc) starts its cluster again, up to max_tries times
+    todo = np.arange(batch if n_discs else 0)
+    for _ in range(max_tries):
+        if not todo.size:
+            break
+        jammed = todo[:0]
+        for j in range(n_discs):
+            rows = todo
+            for _ in range(max_tries):
+                c = sample(rows)
+                bad = bad_rows(rows, j, c)
+                discs[rows[~bad], j] = c[~bad]
+                rows = rows[bad]
+                if not rows.size:
+                    break
+            todo = np.setdiff1d(todo, rows)  # jammed swarms drop out of this round
+            jammed = np.union1d(jammed, rows)
+        todo = jammed
+    if todo.size:
+        raise ValueError(f"could not place n_discs={n_discs} discs in a cluster of radius "
+                         f"cluster_radius={cluster_radius:g} in {max_tries} tries: lower n_discs "
+                         "or disc_radius_range, or raise cluster_radius or the start-goal distance")
+    empty = np.zeros((batch, 0, dim))
+    return {
+        "disc_centers": discs,
+        "disc_radii": radii,
+        "box_lows": empty,
+        "box_highs": empty.copy(),
+        "wall_starts": empty.copy(),
+        "wall_ends": empty.copy(),
+        "wall_half_widths": np.zeros((batch, 0)),
+    }
+
+
 def _check_range(name: str, value: Any) -> tuple[float, float]:
     try:
         lo, hi = value
@@ -324,6 +494,14 @@ class ObstaclesParams(ScenarioParams):
         contact_penalty: penalty on contact, signed distance <= 0 (>= 0).
         goal_distance_clip: upper bound D of the ``goal_distance`` observation; ``None``
             means ``2(||goal - start_center|| + spread·sqrt(d))``.
+        max_obstacle_points: K_o, the observed obstacle points per robot (one per sensed
+            obstacle, nearest first), 1 <= K_o <= 64; 1 (the default) is the v0 layout, the
+            closest point only (theory §4.2).
+        obstacle_layout: how a layout is generated when ``obstacles`` is ``None``:
+            ``"random"`` (``n_discs`` discs and ``n_walls`` walls scattered in the corridor) or
+            ``"clustered"`` (the ``n_discs`` discs packed in a ball of radius
+            ``cluster_radius`` across the route, plus ``n_walls`` random walls).
+        cluster_radius: radius of the ball holding the disc centres of a clustered layout (> 0).
 
     Derived defaults: a field left to ``None`` is worked out from the fields it depends on
     (the rule is given with each field), so it always fits the other settings; only a value
@@ -346,6 +524,9 @@ class ObstaclesParams(ScenarioParams):
     safety_margin: float | None = None
     contact_penalty: float = 10.0
     goal_distance_clip: float | None = None
+    max_obstacle_points: int = 1
+    obstacle_layout: str = "random"
+    cluster_radius: float = 2.5
 
     #: fields whose ``None`` is worked out from the others (see the class docstring)
     DERIVED_FIELDS = ("field_half_width", "goal", "obstacle_range", "safety_margin",
@@ -396,6 +577,21 @@ class ObstaclesParams(ScenarioParams):
         else:
             s("goal_distance_clip", check_real("goal_distance_clip", self.goal_distance_clip,
                                                low=0.0, low_open=True))
+        s("max_obstacle_points", check_int("max_obstacle_points", self.max_obstacle_points,
+                                           low=1, high=MAX_OBSTACLE_POINTS))
+        check_choice("obstacle_layout", self.obstacle_layout, OBSTACLE_LAYOUTS)
+        if self.obstacles is not None and self.obstacle_layout != "random":
+            raise ValueError(f"obstacle_layout={self.obstacle_layout!r} generates a layout per "
+                             "swarm, so it needs obstacles=None (a fixed layout was given)")
+        s("cluster_radius", check_real("cluster_radius", self.cluster_radius, low=0.0,
+                                       low_open=True))
+
+    @property
+    def obstacle_count(self) -> int:
+        """Obstacles per swarm: the fixed layout's count, or those a generated layout places."""
+        if self.obstacles is not None:
+            return self.obstacles.count
+        return self.n_discs + self.n_walls
 
     def replace(self, **changes: Any) -> "ObstaclesParams":
         """A copy with some fields changed (validated again); the fields that were derived
@@ -418,11 +614,21 @@ class Obstacles(Scenario):
     # -- layout ---------------------------------------------------------------------------
     def extra_fields(self) -> list[ObsField]:
         p = self.params
-        d, ro = p.dim, p.obstacle_range
-        return [
-            ObsField("obstacle_rel_pos", (d,), -ro, ro,
-                     "v_i - x_i, closest obstacle boundary point within r_o (else 0)"),
-            ObsField("obstacle_mask", (1,), 0.0, 1.0, "1 when an obstacle is within r_o"),
+        d, ro, k = p.dim, p.obstacle_range, p.max_obstacle_points
+        if k == 1:  # the v0 layout
+            points = [
+                ObsField("obstacle_rel_pos", (d,), -ro, ro,
+                         "v_i - x_i, closest obstacle boundary point within r_o (else 0)"),
+                ObsField("obstacle_mask", (1,), 0.0, 1.0, "1 when an obstacle is within r_o"),
+            ]
+        else:
+            points = [
+                ObsField("obstacle_rel_pos", (k, d), -ro, ro,
+                         "p - x_i, closest boundary point of each obstacle within r_o, nearest "
+                         "first (else 0)"),
+                ObsField("obstacle_mask", (k,), 0.0, 1.0, "1 for a filled obstacle slot"),
+            ]
+        return points + [
             ObsField("goal_direction", (d,), -1.0, 1.0, "unit vector from the robot to the goal"),
             ObsField("goal_distance", (1,), 0.0, p.goal_distance_clip,
                      "distance to the goal centre, clipped"),
@@ -442,10 +648,19 @@ class Obstacles(Scenario):
                            **{f: ex[k][index] for f, k in OBSTACLE_EXTRAS.items()})
 
     def _sensed(self, state: SwarmState, graph: LocalGraph | None):
+        """``(rel, mask, sd)``: the observed points ``(B, N, d)`` (K_o = 1) or ``(B, N, K_o, d)``,
+        their mask ``(B, N, K_o)`` and the signed distance to the closest obstacle ``(B, N)``."""
         cached = getattr(graph, "_obstacle_sensing", None) if graph is not None else None
         if cached is not None and cached[0] is state.pos:
             return cached[1]
-        out = sense_obstacles(self.obstacle_set(state), state.pos, self.params.obstacle_range)
+        p = self.params
+        if p.max_obstacle_points == 1:
+            rel, sensed, sd = sense_obstacles(self.obstacle_set(state), state.pos,
+                                              p.obstacle_range)
+            out = (rel, sensed[..., None], sd)
+        else:
+            out = sense_obstacle_points(self.obstacle_set(state), state.pos, p.obstacle_range,
+                                        p.max_obstacle_points)
         if graph is not None:
             graph._obstacle_sensing = (state.pos, out)
         return out
@@ -475,13 +690,23 @@ class Obstacles(Scenario):
                        pos: np.ndarray) -> dict[str, np.ndarray]:
         p = self.params
         if p.obstacles is None:
+            clustered = p.obstacle_layout == "clustered"
             layout = random_obstacle_field(
-                rng, batch, dim=p.dim, n_discs=p.n_discs, n_walls=p.n_walls,
+                rng, batch, dim=p.dim, n_discs=0 if clustered else p.n_discs, n_walls=p.n_walls,
                 start_center=np.asarray(p.start_center), start_half=p.spread,
                 goal=np.asarray(p.goal), goal_radius=p.goal_radius,
                 field_half_width=p.field_half_width, disc_radius_range=p.disc_radius_range,
                 wall_length_range=p.wall_length_range, wall_half_width=p.wall_half_width,
                 gap=max(p.safety_margin, p.collision_distance), max_tries=p.max_init_tries)
+            if clustered:
+                discs = clustered_obstacle_field(
+                    rng, batch, dim=p.dim, n_discs=p.n_discs,
+                    start_center=np.asarray(p.start_center), start_half=p.spread,
+                    goal=np.asarray(p.goal), goal_radius=p.goal_radius,
+                    cluster_radius=p.cluster_radius, disc_radius_range=p.disc_radius_range,
+                    gap=max(p.safety_margin, p.collision_distance), max_tries=p.max_init_tries)
+                layout["disc_centers"] = discs["disc_centers"]
+                layout["disc_radii"] = discs["disc_radii"]
         else:
             o = p.obstacles
             layout = {f: np.broadcast_to(getattr(o, f), (batch,) + getattr(o, f).shape).copy()
@@ -514,7 +739,7 @@ class Obstacles(Scenario):
         direction = np.where(safe[..., None], g_rel / np.where(safe, g_dist, 1.0)[..., None], 0.0)
         return {
             "obstacle_rel_pos": rel,
-            "obstacle_mask": sensed[..., None].astype(float),
+            "obstacle_mask": sensed.astype(float),
             "goal_direction": np.clip(direction, -1.0, 1.0),
             "goal_distance": np.minimum(g_dist, p.goal_distance_clip)[..., None],
         }
