@@ -319,14 +319,21 @@ class BatchedSwarmEnv:
 
     def _reset_swarms(self, idx: np.ndarray, options) -> np.ndarray:
         per_swarm = self._split_options(options)
-        # one generator per swarm: a loop over the swarms being reset (at reset time only)
-        parts = [self.scenario.reset(self._rngs[b], 1, per_swarm(b)) for b in idx]
-        sub = concat_states([st for st, _, _ in parts])
-        lay = self.scenario.layout
-        obs = np.concatenate([lay.flatten(fields) for _, _, fields in parts])
+        sc, lay = self.scenario, self.scenario.layout
+        # one generator per swarm: the starts are drawn in a loop over the swarms being reset
+        # (at reset time only); their graph and observations are then one batched call, unless
+        # sensing noise must draw from each swarm's own generator too
+        if sc.faults.exact_sensing:
+            sub = concat_states([sc.initial_state(self._rngs[b], 1, per_swarm(b)) for b in idx])
+            graph = sc.perceive(sub)
+            obs = lay.flatten(sc.observe(sub, graph))
+        else:
+            parts = [sc.reset(self._rngs[b], 1, per_swarm(b)) for b in idx]
+            sub = concat_states([st for st, _, _ in parts])
+            graph = parts[0][1] if len(parts) == 1 else None
+            obs = np.concatenate([lay.flatten(fields) for _, _, fields in parts])
         if self._state is None:
-            self._state, self._obs = sub, obs
-            self._graph = parts[0][1] if len(parts) == 1 else None
+            self._state, self._obs, self._graph = sub, obs, graph
         else:
             if not self._state.pos.flags.writeable:
                 self._state = self._state.copy()

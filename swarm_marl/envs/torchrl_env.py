@@ -66,6 +66,14 @@ __all__ = ["GROUP", "SwarmTorchRLEnv", "torchrl_env"]
 GROUP = "agents"
 
 
+def _new_td(items: dict, batch_size: torch.Size, device) -> TensorDict:
+    """A TensorDict of already-checked entries (tensordict's unchecked constructor if present)."""
+    unsafe = getattr(TensorDict, "_new_unsafe", None)
+    if unsafe is not None:
+        return unsafe(items, batch_size=batch_size, device=device)
+    return TensorDict(items, batch_size=batch_size, device=device)  # pragma: no cover
+
+
 def torchrl_env(scenario: str | Scenario = "aggregation", num_swarms: int = 1,
                 device: Any = "cpu", seed: int | None = None, **config: Any) -> "SwarmTorchRLEnv":
     """The scenario as a batched TorchRL ``EnvBase`` (``batch_size=[num_swarms]``).
@@ -241,18 +249,24 @@ class SwarmTorchRLEnv(EnvBase):
         return t if self._cpu else t.to(self.device, non_blocking=True)
 
     def _td(self, source: dict) -> TensorDict:
-        """Nested dict of numpy arrays -> TensorDict laid out like the specs (no copies on CPU)."""
+        """Nested dict of numpy arrays -> TensorDict laid out like the specs (no copies on CPU).
+
+        The shapes are right by construction (the specs are built from the same engine), so
+        the tensordicts are assembled without tensordict's per-entry validation.
+        """
         b, n = self.engine.num_swarms, self.n_agents
+        sizes = {(b,): torch.Size((b,)), (b, n): torch.Size((b, n))}
+        device = None if self.device is None else torch.device(self.device)
 
         def build(d: dict, batch) -> TensorDict:
             items = {}
             for k, v in d.items():
                 if isinstance(v, dict):
-                    sub_batch = (b, n) if k in (GROUP,) or batch == (b, n) else (b,)
+                    sub_batch = (b, n) if k == GROUP or batch == (b, n) else (b,)
                     items[k] = build(v, sub_batch)
                 else:
                     items[k] = self._out(v)
-            return TensorDict(items, batch_size=batch, device=self.device)
+            return _new_td(items, sizes[batch], device)
 
         return build(source, (b,))
 
