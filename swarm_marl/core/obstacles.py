@@ -27,6 +27,7 @@ __all__ = [
     "closest_boundary",
     "closest_obstacle",
     "disc_query",
+    "sense_obstacle_points",
     "sense_obstacles",
     "wall_query",
 ]
@@ -251,3 +252,45 @@ def sense_obstacles(obstacles: ObstacleSet, pos: np.ndarray, obstacle_range: flo
     sensed = sd <= obstacle_range
     rel = np.where(sensed[..., None], point - pos, 0.0)
     return np.clip(rel, -obstacle_range, obstacle_range), sensed, sd
+
+
+def sense_obstacle_points(obstacles: ObstacleSet, pos: np.ndarray, obstacle_range: float,
+                          max_points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Up to ``K = max_points`` sensed obstacle points per robot, one per obstacle, nearest first.
+
+    The virtual robots of theory §4.1.4 (one per sensed obstacle): for every obstacle whose
+    signed distance to robot i is ``<= r_o`` its closest boundary point p, as ``p - x_i``. Slots
+    are sorted by signed distance (ties: the lower obstacle index, discs, boxes, walls, as
+    :func:`closest_obstacle`), so slot 0 is the single virtual robot
+    of theory §4.2, exactly the point of
+    :func:`sense_obstacles`. Unused slots (fewer than K obstacles
+    sensed) are 0 and masked; with more than K sensed the farthest ones are dropped.
+
+    Args:
+        obstacles: the obstacle field (shared or with leading batch axes matching ``pos``).
+        pos: robot positions ``(..., N, d)``.
+        obstacle_range: sensing range r_o.
+        max_points: K >= 1.
+
+    Returns:
+        ``(rel, sensed, signed_distance)``: ``p - x_i`` ``(..., N, K, d)`` (0 in unused slots,
+        clipped to ``[-r_o, r_o]`` as in ``sense_obstacles``), the boolean ``(..., N, K)`` mask,
+        and the signed distance to the closest obstacle ``(..., N)`` (``+inf`` with none).
+    """
+    pos = np.asarray(pos, dtype=float)
+    pts, sd = obstacles.query(pos)
+    m = sd.shape[-1]
+    k = int(max_points)
+    lead = sd.shape[:-1]
+    rel = np.zeros(lead + (k, pos.shape[-1]))
+    sensed = np.zeros(lead + (k,), bool)
+    if m == 0:
+        return rel, sensed, np.full(lead, np.inf)
+    kk = min(k, m)
+    order = np.argsort(sd, axis=-1, kind="stable")[..., :kk]
+    sd_k = np.take_along_axis(sd, order, axis=-1)
+    pts_k = np.take_along_axis(pts, order[..., None], axis=-2)
+    near = sd_k <= obstacle_range
+    sensed[..., :kk] = near
+    rel[..., :kk, :] = np.where(near[..., None], pts_k - pos[..., None, :], 0.0)
+    return np.clip(rel, -obstacle_range, obstacle_range), sensed, sd_k[..., 0]
