@@ -150,25 +150,30 @@ def _torch_threads() -> None:
     torch.set_num_threads(os.cpu_count() or 1)
 
 
+def _rollouts(make, system: str, quick: bool) -> list[dict]:
+    """Time ``make(b, n).rollout(ROLLOUT_T)`` at every (B, N) of ``TORCHRL``."""
+    _torch_threads()
+    out = []
+    for b, n in TORCHRL:
+        env = make(b, n)
+        r = bench(lambda k, env=env: env.rollout(ROLLOUT_T, break_when_any_done=False),
+                  b * n * ROLLOUT_T, quick, memory=False)
+        r.update(system=f"{system} (rollout T={ROLLOUT_T})", n_agents=n, num_envs=b,
+                 peer_group="torchrl")
+        out.append(r)
+        print(f"  {system} B={b} N={n}: {r['agent_steps_per_s']:.4g}", file=sys.stderr)
+    return out
+
+
 def run_torchrl(quick: bool) -> list[dict]:
     try:
-        import torch  # noqa: F401
-
         import swarm_marl
         from swarm_marl.envs import torchrl_env as _  # noqa: F401
     except ImportError:
         return []
-    _torch_threads()
-    out = []
-    for b, n in TORCHRL:
-        env = swarm_marl.torchrl_env("aggregation", num_swarms=b, n_agents=n, seed=0)
-        r = bench(lambda k, env=env: env.rollout(ROLLOUT_T, break_when_any_done=False),
-                  b * n * ROLLOUT_T, quick, memory=False)
-        r.update(system=f"swarm_marl torchrl_env aggregation (rollout T={ROLLOUT_T})",
-                 n_agents=n, num_envs=b, peer_group="torchrl")
-        out.append(r)
-        print(f"  swarm_marl torchrl B={b} N={n}: {r['agent_steps_per_s']:.4g}", file=sys.stderr)
-    return out
+    return _rollouts(lambda b, n: swarm_marl.torchrl_env("aggregation", num_swarms=b, n_agents=n,
+                                                         seed=0),
+                     "swarm_marl torchrl_env aggregation", quick)
 
 
 def run_torchrl_vmas(quick: bool) -> list[dict]:
@@ -177,19 +182,13 @@ def run_torchrl_vmas(quick: bool) -> list[dict]:
         from torchrl.envs.libs.vmas import VmasEnv
     except ImportError:
         return []
-    _torch_threads()
-    out = []
-    for b, n in TORCHRL:
+
+    def make(b, n):
         torch.manual_seed(0)
-        env = VmasEnv("flocking", num_envs=b, n_agents=n, device="cpu", continuous_actions=True,
-                      seed=0)
-        r = bench(lambda k, env=env: env.rollout(ROLLOUT_T, break_when_any_done=False),
-                  b * n * ROLLOUT_T, quick, memory=False)
-        r.update(system=f"TorchRL VmasEnv flocking (rollout T={ROLLOUT_T})", n_agents=n,
-                 num_envs=b, peer_group="torchrl")
-        out.append(r)
-        print(f"  torchrl vmas B={b} N={n}: {r['agent_steps_per_s']:.4g}", file=sys.stderr)
-    return out
+        return VmasEnv("flocking", num_envs=b, n_agents=n, device="cpu", continuous_actions=True,
+                       seed=0)
+
+    return _rollouts(make, "TorchRL VmasEnv flocking", quick)
 
 
 # -- peers ----------------------------------------------------------------------------------

@@ -47,7 +47,7 @@ from swarm_marl.core._validate import check_choice, check_int
 from swarm_marl.core.context import LocalGraph
 from swarm_marl.scenarios import Scenario, SwarmState, get_scenario
 
-__all__ = ["BatchedStep", "BatchedSwarmEnv", "NOISE_KEY", "OUT_OF_BOUNDS", "RENDER_MODES",
+__all__ = ["BatchedStep", "BatchedSwarmEnv", "EngineView", "NOISE_KEY", "OUT_OF_BOUNDS", "RENDER_MODES",
            "SwarmEngine", "build_scenario", "check_render_mode", "concat_states"]
 
 OUT_OF_BOUNDS = ("clip", "error")
@@ -85,6 +85,31 @@ def concat_states(states: Sequence[SwarmState]) -> SwarmState:
                       np.concatenate([s.vel for s in states]),
                       np.concatenate([s.alive for s in states]),
                       np.concatenate([s.t for s in states]), extras)
+
+
+class EngineView:
+    """The accessors every view over the engine shares (each view holds it as ``engine``)."""
+
+    engine: "BatchedSwarmEnv"
+
+    @property
+    def params(self):
+        """The scenario's validated parameters."""
+        return self.engine.scenario.params
+
+    @property
+    def observation_layout(self):
+        """Named slices of the flat observation (an ``ObservationLayout``)."""
+        return self.engine.scenario.layout
+
+    @property
+    def max_cycles(self) -> int:
+        """Episode length in steps (truncation), shared by every swarm; settable."""
+        return self.engine.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value: int) -> None:
+        self.engine.max_cycles = value
 
 
 @dataclass

@@ -16,13 +16,13 @@ import numpy as np
 from gymnasium import spaces
 
 from swarm_marl.core._validate import check_choice
-from swarm_marl.envs.batched import RENDER_MODES, BatchedSwarmEnv, check_render_mode
+from swarm_marl.envs.batched import RENDER_MODES, BatchedSwarmEnv, EngineView, check_render_mode
 from swarm_marl.scenarios import Scenario
 
 __all__ = ["CentralizedSwarmEnv"]
 
 
-class CentralizedSwarmEnv(gym.Env):
+class CentralizedSwarmEnv(EngineView, gym.Env):
     """One swarm as a single-agent ``gymnasium.Env`` (a view over the batched engine, B = 1).
 
     Args:
@@ -61,10 +61,6 @@ class CentralizedSwarmEnv(gym.Env):
         lo, hi = self.scenario.action_bounds()
         self.action_space = spaces.Box(np.tile(lo, n), np.tile(hi, n),
                                        (n * self.scenario.action_size,), np.float32)
-
-    observation_layout = property(lambda self: self.scenario.layout,
-                                  doc="Per-robot layout of each ``obs_dim`` slice.")
-    params = property(lambda self: self.scenario.params, doc="The scenario's parameters.")
 
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None):
         super().reset(seed=seed)

@@ -14,7 +14,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from swarm_marl.core._validate import check_choice
-from swarm_marl.envs.batched import RENDER_MODES, BatchedSwarmEnv, check_render_mode
+from swarm_marl.envs.batched import RENDER_MODES, BatchedSwarmEnv, EngineView, check_render_mode
 from swarm_marl.scenarios import Scenario
 
 __all__ = ["SwarmParallelEnv", "OBS_MODES"]
@@ -23,7 +23,7 @@ OBS_MODES = ("flat", "dict")
 _SELF_FIELDS_EXCLUDED = ("neighbor_rel_pos", "neighbor_rel_vel", "neighbor_mask")
 
 
-class SwarmParallelEnv(ParallelEnv):
+class SwarmParallelEnv(EngineView, ParallelEnv):
     """A swarm scenario as a PettingZoo ``ParallelEnv`` (agents ``agent_0`` … ``agent_{n-1}``).
 
     A thin view over the batched engine (:class:`~swarm_marl.envs.batched.BatchedSwarmEnv`
@@ -74,19 +74,6 @@ class SwarmParallelEnv(ParallelEnv):
         self._seeded = False
 
     # -- properties ---------------------------------------------------------------------
-    params = property(lambda self: self.scenario.params, doc="The scenario's validated parameters.")
-    observation_layout = property(lambda self: self.scenario.layout,
-                                  doc="Named slices of the flat observation.")
-
-    @property
-    def max_cycles(self) -> int:
-        """Episode length in steps; settable (PettingZoo's test-suite sets it)."""
-        return self.engine.max_cycles
-
-    @max_cycles.setter
-    def max_cycles(self, value: int) -> None:
-        self.engine.max_cycles = value
-
     @property
     def positions(self) -> np.ndarray:
         """Copy of the current positions ``(n, d)``."""

@@ -62,7 +62,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from swarm_marl.envs.batched import BatchedSwarmEnv, check_render_mode
+from swarm_marl.envs.batched import BatchedSwarmEnv, EngineView, check_render_mode
 from swarm_marl.scenarios import Scenario
 
 # ``SwarmVecEnv`` (the class) is public too but built lazily by the module ``__getattr__``, so
@@ -161,7 +161,7 @@ _VIEW_NAMES = frozenset({n for n in dir(_SlotView) if not n.startswith("_")}
                         | {"slot", "swarm_index", "agent_index"})
 
 
-class _SwarmVecEnvImpl:
+class _SwarmVecEnvImpl(EngineView):
     """The implementation of :class:`SwarmVecEnv`; combined with SB3's ``VecEnv`` lazily."""
 
     def __init__(self, scenario: str | Scenario = "aggregation", num_swarms: int = 1,
@@ -172,6 +172,7 @@ class _SwarmVecEnvImpl:
             raise ValueError(f"agent_infos must be a bool, got {agent_infos!r}")
         self.agent_infos = bool(agent_infos)
         self.batched = BatchedSwarmEnv(scenario, num_swarms=num_swarms, seed=seed, **config)
+        self.engine = self.batched  # the name every view uses
         b = self.batched
         self.num_swarms, self.n_agents = b.num_swarms, b.n_agents
         n_envs = b.num_swarms * b.n_agents
@@ -189,21 +190,6 @@ class _SwarmVecEnvImpl:
     def scenario(self) -> Scenario:
         """The scenario shared by all swarms."""
         return self.batched.scenario
-
-    @property
-    def params(self):
-        """The scenario's validated parameters."""
-        return self.batched.params
-
-    @property
-    def observation_layout(self):
-        """Named slices of the flat observation."""
-        return self.batched.observation_layout
-
-    @property
-    def max_cycles(self) -> int:
-        """Episode length in steps (shared by all swarms)."""
-        return self.batched.max_cycles
 
     @property
     def last_step(self):

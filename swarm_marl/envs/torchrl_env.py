@@ -57,7 +57,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from swarm_marl.envs.batched import BatchedSwarmEnv, check_render_mode
+from swarm_marl.envs.batched import BatchedSwarmEnv, EngineView, check_render_mode
 from swarm_marl.scenarios import Scenario
 
 __all__ = ["GROUP", "SwarmTorchRLEnv", "torchrl_env"]
@@ -95,7 +95,7 @@ def torchrl_env(scenario: str | Scenario = "aggregation", num_swarms: int = 1,
     return SwarmTorchRLEnv(scenario, num_swarms=num_swarms, device=device, seed=seed, **config)
 
 
-class SwarmTorchRLEnv(EnvBase):
+class SwarmTorchRLEnv(EngineView, EnvBase):
     """B swarms of one scenario as a TorchRL ``EnvBase`` (see the module docstring)."""
 
     def __init__(self, scenario: str | Scenario = "aggregation", num_swarms: int = 1,
@@ -158,21 +158,6 @@ class SwarmTorchRLEnv(EnvBase):
         }, shape=(b,), device=dev)
 
     # -- properties ---------------------------------------------------------------------
-    @property
-    def params(self):
-        """The scenario's validated parameters."""
-        return self.scenario.params
-
-    @property
-    def observation_layout(self):
-        """Named slices of ``("agents", "observation")``'s last axis."""
-        return self.scenario.layout
-
-    @property
-    def max_cycles(self) -> int:
-        """Episode length in steps (truncation)."""
-        return self.engine.max_cycles
-
     @property
     def num_swarms(self) -> int:
         return self.engine.num_swarms
