@@ -31,47 +31,41 @@ def rng(seed: int) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
+def connected_run(seed, n, half, radius, law, inter, dt, steps, **law_kwargs):
+    """3 swarms of ``n`` from a seeded connected start in ``[-half, half]^2``, run under ``law``
+    with ``inter`` and ``radius``; the connectivity precondition is checked, never assumed."""
+    pos0 = connected_start(rng(seed), 3, n, half, radius)
+    tr = simulate(partial(law, interaction=inter, radius=radius, **law_kwargs), pos0, dt, steps,
+                  interaction=inter, radius=radius)
+    tr.require_connected()
+    return tr
+
+
 # ---------------------------------------------------------------------------------------------
 # runs shared by several tests (module scope: each is integrated once)
 # ---------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def s1():
     """S1: (E) a=1, b=20, c=0.2, n=10, r=3, U([-1,1]^2), dt=1e-3, T=20."""
-    pos0 = connected_start(rng(1), 3, 10, 1.0, 3.0)
-    tr = simulate(partial(laws.local_aggregation, interaction=EXP, radius=3.0), pos0, 1e-3, 20000,
-                  interaction=EXP, radius=3.0)
-    tr.require_connected()
-    return tr
+    return connected_run(1, 10, 1.0, 3.0, laws.local_aggregation, EXP, 1e-3, 20000)
 
 
 @pytest.fixture(scope="module")
 def sparse():
     """Thesis plot set, n=12, r=1.6 (< 2δ): the final graph is far from complete."""
-    pos0 = connected_start(rng(2), 3, 12, 1.5, 1.6)
-    tr = simulate(partial(laws.local_aggregation, interaction=PLOT, radius=1.6), pos0, 2e-3, 20000,
-                  interaction=PLOT, radius=1.6)
-    tr.require_connected()
-    return tr
+    return connected_run(2, 12, 1.5, 1.6, laws.local_aggregation, PLOT, 2e-3, 20000)
 
 
 @pytest.fixture(scope="module")
 def s2():
     """S2: (U) a=1, b=0.5, n=10, r=3, U([-1.5,1.5]^2), dt=2e-4."""
-    pos0 = connected_start(rng(3), 3, 10, 1.5, 3.0)
-    tr = simulate(partial(laws.local_aggregation, interaction=INV, radius=3.0), pos0, 2e-4, 20000,
-                  interaction=INV, radius=3.0)
-    tr.require_connected()
-    return tr
+    return connected_run(3, 10, 1.5, 3.0, laws.local_aggregation, INV, 2e-4, 20000)
 
 
 @pytest.fixture(scope="module")
 def s3():
     """S3: S1 with k=0.5, r=1.5, U([-1.5,1.5]^2), dt=5e-3, T=60."""
-    pos0 = connected_start(rng(4), 3, 10, 1.5, 1.5)
-    tr = simulate(partial(laws.saturated_aggregation, interaction=EXP, radius=1.5, k=0.5), pos0,
-                  5e-3, 12000, interaction=EXP, radius=1.5)
-    tr.require_connected()
-    return tr
+    return connected_run(4, 10, 1.5, 1.5, laws.saturated_aggregation, EXP, 5e-3, 12000, k=0.5)
 
 
 @pytest.fixture(scope="module")
@@ -238,10 +232,7 @@ def test_thm_3_3_3_s2_tight_on_the_complete_graph(s2):
 def test_thm_3_3_5_sparse_unbounded():
     """(U) on a sparse switching graph: ||e|| <= sqrt(b|E|/(aλ2)), not tight."""
     inter = Interaction("inverse_square", a=1.0, b=0.05)  # δ = 0.224, r = 1.57 δ
-    pos0 = connected_start(rng(11), 3, 12, 0.4, 0.35)
-    tr = simulate(partial(laws.local_aggregation, interaction=inter, radius=0.35), pos0, 2.5e-4,
-                  16000, interaction=inter, radius=0.35)
-    tr.require_connected()
+    tr = connected_run(11, 12, 0.4, 0.35, laws.local_aggregation, inter, 2.5e-4, 16000)
     q = final_graph(tr)
     assert np.all(q.num_edges < 66)
     bnd = bounds.unbounded_local_bound(inter.b, inter.a, q.num_edges, q.lambda2)
@@ -256,10 +247,7 @@ def test_thm_3_3_5_sparse_unbounded():
     (SMALL_BETA, 6.0, 5.0, 2e-3, 2500),  # a local, switching graph
 ], ids=["complete", "local"])
 def test_finite_time_entry_local_law(inter, radius, half, dt, steps):
-    pos0 = connected_start(rng(11), 3, 10, half, radius)
-    tr = simulate(partial(laws.local_aggregation, interaction=inter, radius=radius), pos0, dt,
-                  steps, interaction=inter, radius=radius)
-    tr.require_connected()
+    tr = connected_run(11, 10, half, radius, laws.local_aggregation, inter, dt, steps)
     lam = inter.a * tr.lambda2.min(axis=0)  # the run's own λ_min and Δ
     rho = bounds.finite_time_radius(inter.beta, tr.delta_max.max(axis=0), 10, lam)
     tstar = bounds.finite_time_entry(tr.e_norm[0], rho, lam, THETA)
