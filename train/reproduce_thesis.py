@@ -173,6 +173,29 @@ def _draw_obstacles(ax, obstacles: ObstacleSet | None) -> None:
         ax.add_patch(Disc(c, r, color="0.4", zorder=0))
 
 
+def _dress(ax, title, xlabel="t [s]", ylabel=None, legend=None, log=False, equal=False,
+           **title_kw):
+    """Title (``title_kw``: its font), axis labels, a legend of font size ``legend`` (None:
+    none), a log y-axis, equal aspect."""
+    if log:
+        ax.set_yscale("log")
+    if equal:
+        ax.set_aspect("equal")
+    if xlabel:
+        ax.set_xlabel(xlabel)
+    if ylabel:
+        ax.set_ylabel(ylabel)
+    if legend:
+        ax.legend(fontsize=legend)
+    ax.set_title(title, **title_kw)
+
+
+def _save(fig, ctx: _Ctx, name: str) -> None:
+    fig.tight_layout()
+    fig.savefig(ctx.out / name, dpi=110)
+    _plt().close(fig)
+
+
 def _snapshot(ax, pos, adj, title):
     i, j = np.nonzero(np.triu(adj, 1))
     for a, b in zip(i, j, strict=True):
@@ -279,49 +302,31 @@ def study_local(ctx: _Ctx) -> None:
     for ax, k in zip(axes, np.linspace(0, sp.steps, 4).astype(int), strict=True):
         _snapshot(ax, sp.pos[k, 0], sp.adjacency[k, 0], f"t = {k * sp.dt:.1f} s")
     fig.suptitle("Local aggregation, n=12, r=1.6, a=0.5, b=2, c=1 (cf. Fig. 6.13)")
-    fig.tight_layout()
-    fig.savefig(ctx.out / "fig_6_13_local_aggregation.png", dpi=110)
-    plt.close(fig)
+    _save(fig, ctx, "fig_6_13_local_aggregation.png")
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
     for tr, inter, lab in [(s1, ie, "S1"), (sp, ip, "sparse")]:
         axes[0].plot(tr.t, tr.e_norm[:, 0], label=f"||e|| {lab}")
         axes[0].plot(tr.t, _bound_series(tr, inter)[:, 0], "--", label=f"Thm 3.3.4 bound {lab}")
         axes[2].plot(tr.t, tr.lambda2[:, 0], label=f"λ2 {lab}")
-    axes[0].set_yscale("log")
-    axes[0].set_xlabel("t [s]")
-    axes[0].legend(fontsize=7)
-    axes[0].set_title("cohesion vs Thm 3.3.2/3.3.4 bound on G(t)")
+    _dress(axes[0], "cohesion vs Thm 3.3.2/3.3.4 bound on G(t)", legend=7, log=True)
     lam = np.where(s2.lambda2 > 0, s2.lambda2, np.nan)
     axes[1].plot(s2.t, s2.e_norm[:, 0], label="||e|| S2 (b/ρ²)")
     axes[1].plot(s2.t, np.sqrt(iu.b * s2.num_edges[:, 0] / (iu.a * lam[:, 0])), "--",
                  label="sqrt(b|E|/(aλ2))")
-    axes[1].set_xlabel("t [s]")
-    axes[1].legend(fontsize=7)
-    axes[1].set_title("Thm 3.3.3/3.3.5 (unbounded repulsion)")
-    axes[2].set_xlabel("t [s]")
-    axes[2].legend(fontsize=7)
-    axes[2].set_title("algebraic connectivity")
-    fig.tight_layout()
-    fig.savefig(ctx.out / "fig_local_radius_vs_bound.png", dpi=110)
-    plt.close(fig)
+    _dress(axes[1], "Thm 3.3.3/3.3.5 (unbounded repulsion)", legend=7)
+    _dress(axes[2], "algebraic connectivity", legend=7)
+    _save(fig, ctx, "fig_local_radius_vs_bound.png")
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
     for ax, (label, (tr, rad, tstar)) in zip(axes[:2], ft.items(), strict=True):
         ax.plot(tr.t, tr.e_norm[:, 0], label="||e(t)||")
         ax.axhline(rad[0], color="k", ls="--", label="(1+θ)ρ")
         ax.axvline(tstar[0], color="r", ls=":", label="t*")
-        ax.set_title(f"§3.2 finite time: {label}", fontsize=9)
-        ax.set_xlabel("t [s]")
-        ax.legend(fontsize=7)
+        _dress(ax, f"§3.2 finite time: {label}", legend=7, fontsize=9)
     axes[2].plot(gp.t, gp.radius_max[:, 0], label="max_i ||e_i||")
     axes[2].axhline(eps, color="k", ls="--", label="ε = β/a")
     axes[2].axvline(np.atleast_1d(tbar)[0], color="r", ls=":", label="t̄ (3.2.3)")
-    axes[2].set_yscale("log")
-    axes[2].set_title("Thm 3.2.2 (Gazi-Passino)", fontsize=9)
-    axes[2].set_xlabel("t [s]")
-    axes[2].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(ctx.out / "fig_local_finite_time.png", dpi=110)
-    plt.close(fig)
+    _dress(axes[2], "Thm 3.2.2 (Gazi-Passino)", legend=7, log=True, fontsize=9)
+    _save(fig, ctx, "fig_local_finite_time.png")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -373,46 +378,30 @@ def study_usv(ctx: _Ctx) -> None:
     for i in range(5):
         axes[0].plot(pf.pos[:, 0, i, 0], pf.pos[:, 0, i, 1], lw=0.7)
     axes[0].plot(pf.barycenter[:, 0, 0], pf.barycenter[:, 0, 1], "k", lw=1.2, label="x̄")
-    axes[0].set_aspect("equal")
-    axes[0].legend(fontsize=8)
-    axes[0].set_title("USV swarm on a circle (cf. Fig. 6.14)")
+    _dress(axes[0], "USV swarm on a circle (cf. Fig. 6.14)", xlabel=None, legend=8, equal=True)
     k = np.linspace(0, steps, 5).astype(int)
     for kk in k:
         _snapshot(axes[1], pf.pos[kk, 0], pf.adjacency[kk, 0], "")
     axes[1].plot(60 * np.cos(th), 60 * np.sin(th), "k--", lw=0.8)
     axes[1].set_title("snapshots")
-    fig.tight_layout()
-    fig.savefig(ctx.out / "fig_6_14_usv_path_following.png", dpi=110)
-    plt.close(fig)
+    _save(fig, ctx, "fig_6_14_usv_path_following.png")
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
     axes[0].plot(pf.t[:-1], pf.speed[:, 0, :], lw=0.7)
     axes[0].axhline(gains.speed, color="k", ls="--", lw=0.8, label="|u_g|")
-    axes[0].set_xlabel("t [s]")
-    axes[0].set_ylabel("||ẋ_i|| [m/s]")
-    axes[0].legend(fontsize=8)
-    axes[0].set_title("speed profiles (cf. Fig. 6.15)")
+    _dress(axes[0], "speed profiles (cf. Fig. 6.15)", ylabel="||ẋ_i|| [m/s]", legend=8)
     for key, lab in [("s1", "s_1 [m]"), ("y1", "y_1 [m]"), ("psi_tilde", "ψ̃ [rad]")]:
         axes[1].plot(pf.t, pf.extras[key][:, 0], label=lab)
-    axes[1].set_xlabel("t [s]")
-    axes[1].legend(fontsize=8)
-    axes[1].set_title("path-following errors")
-    fig.tight_layout()
-    fig.savefig(ctx.out / "fig_6_15_usv_speeds_errors.png", dpi=110)
-    plt.close(fig)
+    _dress(axes[1], "path-following errors", legend=8)
+    _save(fig, ctx, "fig_6_15_usv_speeds_errors.png")
     fig, axes = plt.subplots(1, 2, figsize=(12, 4))
     axes[0].axhline(0.0, color="k", ls="--", lw=0.8)
     for i in range(5):
         axes[0].plot(po.pos[:, 0, i, 0], po.pos[:, 0, i, 1], lw=0.7)
     _draw_obstacles(axes[0], obst)
-    axes[0].set_aspect("equal")
-    axes[0].set_title("path following past an obstacle (cf. Fig. 6.16)")
+    _dress(axes[0], "path following past an obstacle (cf. Fig. 6.16)", xlabel=None, equal=True)
     axes[1].plot(po.t, po.clearance[:, 0])
-    axes[1].set_xlabel("t [s]")
-    axes[1].set_ylabel("min_i dist(x_i, O) [m]")
-    axes[1].set_title("clearance")
-    fig.tight_layout()
-    fig.savefig(ctx.out / "fig_6_16_usv_obstacle.png", dpi=110)
-    plt.close(fig)
+    _dress(axes[1], "clearance", ylabel="min_i dist(x_i, O) [m]")
+    _save(fig, ctx, "fig_6_16_usv_obstacle.png")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -504,44 +493,28 @@ def study_saturated(ctx: _Ctx) -> None:
             ax.plot(tr.pos[:, 0, i, 0], tr.pos[:, 0, i, 1], lw=0.6)
         ax.scatter(tr.pos[-1, 0, :, 0], tr.pos[-1, 0, :, 1], s=12, c="k", zorder=3)
         _draw_obstacles(ax, obst)
-        ax.set_aspect("equal")
-        ax.set_title(f"saturated law + virtual robot, {cutoff} cut-off (cf. Fig. 6.17)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(ctx.out / "fig_6_17_saturated_obstacles.png", dpi=110)
-    plt.close(fig)
+        _dress(ax, f"saturated law + virtual robot, {cutoff} cut-off (cf. Fig. 6.17)",
+               xlabel=None, equal=True, fontsize=9)
+    _save(fig, ctx, "fig_6_17_saturated_obstacles.png")
     fig, ax = plt.subplots(figsize=(6, 3.6))
     ax.plot(s3.t[:-1], s3.speed_max[:, 0], label="S3 max_i ||ẋ_i||")
     ax.plot(sm.t[:-1], sm.speed_max[:, 0], label="S4 smooth")
     ax.plot(runs["hard"].t[:-1], runs["hard"].speed_max[:, 0], label="S4 hard", alpha=0.6)
     ax.axhline(k, color="k", ls="--", label="k")
-    ax.set_xlabel("t [s]")
-    ax.legend(fontsize=8)
-    ax.set_title("speeds under saturation")
-    fig.tight_layout()
-    fig.savefig(ctx.out / "fig_saturated_speeds.png", dpi=110)
-    plt.close(fig)
+    _dress(ax, "speeds under saturation", legend=8)
+    _save(fig, ctx, "fig_saturated_speeds.png")
     fig, ax = plt.subplots(figsize=(6, 3.6))
     for cutoff, tr in runs.items():
         ax.plot(tr.t, tr.clearance[:, 0], label=cutoff)
     ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("min_i dist(x_i, O)")
-    ax.legend(fontsize=8)
-    ax.set_title("obstacle clearance")
-    fig.tight_layout()
-    fig.savefig(ctx.out / "fig_saturated_clearance.png", dpi=110)
-    plt.close(fig)
+    _dress(ax, "obstacle clearance", ylabel="min_i dist(x_i, O)", legend=8)
+    _save(fig, ctx, "fig_saturated_clearance.png")
     fig, ax = plt.subplots(figsize=(6, 3.6))
     ax.plot(s3.t, s3.e_norm[:, 0], label="||e|| S3")
     ax.plot(s3.t, _bound_series(s3, ie)[:, 0], "--", label="Thm 3.3.2 bound on G(t)")
     ax.plot(sm.t, sm.e_norm[:, 0], label="||e|| S4 smooth")
-    ax.set_yscale("log")
-    ax.set_xlabel("t [s]")
-    ax.legend(fontsize=8)
-    ax.set_title("saturated law: cohesion vs the equilibrium bound")
-    fig.tight_layout()
-    fig.savefig(ctx.out / "fig_saturated_radius_vs_bound.png", dpi=110)
-    plt.close(fig)
+    _dress(ax, "saturated law: cohesion vs the equilibrium bound", legend=8, log=True)
+    _save(fig, ctx, "fig_saturated_radius_vs_bound.png")
 
 
 # ---------------------------------------------------------------------------------------------
