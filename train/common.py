@@ -60,9 +60,10 @@ __all__ = [
     "net_arch",
     "parse_args",
     "remaining_timesteps",
-    "start_run",
     "sb3_policy",
+    "start_run",
     "supersuit_vec_env",
+    "train_and_save",
 ]
 
 VEC_ENVS = ("native", "supersuit")
@@ -290,6 +291,32 @@ class AtomicCheckpointCallback(CheckpointCallback):
 def remaining_timesteps(total: int, done: int) -> int:
     """Timesteps left to train when ``done`` are already in the model (never negative)."""
     return max(int(total) - int(done), 0)
+
+
+def train_and_save(model, venv: VecEnv, args: CommonArgs, algo: str, paths: RunPaths,
+                   **checkpoint_kwargs: Any):
+    """The shared end of the SB3 training scripts, once ``model`` is built or loaded: write
+    ``config.json``, train the timesteps left with atomic checkpoints (``checkpoint_kwargs`` go
+    to :class:`AtomicCheckpointCallback`), save the final model atomically, close ``venv``;
+    returns ``model``."""
+    atomic_write_json(config_record(args, algo, paths, num_envs=venv.num_envs,
+                                    resumed_from=args.resume,
+                                    start_timesteps=model.num_timesteps), paths.config)
+
+    callbacks = []
+    if args.checkpoint_freq > 0:
+        callbacks.append(AtomicCheckpointCallback(args.checkpoint_freq, paths.checkpoints,
+                                                  venv.num_envs, name_prefix=algo,
+                                                  **checkpoint_kwargs))
+    steps = remaining_timesteps(args.total_timesteps, model.num_timesteps)
+    if steps > 0:
+        model.learn(total_timesteps=steps, callback=callbacks, tb_log_name=algo,
+                    reset_num_timesteps=not args.resume, progress_bar=args.progress_bar)
+    atomic_save(model, paths.model)
+    venv.close()
+    if args.verbose:
+        print(f"saved {paths.model} ({model.num_timesteps} timesteps)")
+    return model
 
 
 # ---------------------------------------------------------------------------------------------

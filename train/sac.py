@@ -22,17 +22,7 @@ from pathlib import Path
 
 from stable_baselines3 import SAC
 
-from train.common import (
-    AtomicCheckpointCallback,
-    CommonArgs,
-    atomic_save,
-    atomic_write_json,
-    config_record,
-    net_arch,
-    parse_args,
-    remaining_timesteps,
-    start_run,
-)
+from train.common import CommonArgs, net_arch, parse_args, start_run, train_and_save
 
 __all__ = ["Args", "main", "replay_buffer_path"]
 
@@ -106,24 +96,8 @@ def main(argv: list[str] | None = None) -> SAC:
                     policy_kwargs={"net_arch": net_arch(args.net_arch)},
                     tensorboard_log=tb, seed=args.seed, device=args.device,
                     verbose=args.verbose)
-    atomic_write_json(config_record(args, ALGO, paths, num_envs=venv.num_envs,
-                                    resumed_from=args.resume,
-                                    start_timesteps=model.num_timesteps), paths.config)
-
-    callbacks = []
-    if args.checkpoint_freq > 0:
-        callbacks.append(AtomicCheckpointCallback(args.checkpoint_freq, paths.checkpoints,
-                                                  venv.num_envs, name_prefix=ALGO,
-                                                  save_replay_buffer=args.save_replay_buffer))
-    steps = remaining_timesteps(args.total_timesteps, model.num_timesteps)
-    if steps > 0:
-        model.learn(total_timesteps=steps, callback=callbacks, tb_log_name=ALGO,
-                    reset_num_timesteps=not args.resume, progress_bar=args.progress_bar)
-    atomic_save(model, paths.model)
-    venv.close()
-    if args.verbose:
-        print(f"saved {paths.model} ({model.num_timesteps} timesteps)")
-    return model
+    return train_and_save(model, venv, args, ALGO, paths,
+                          save_replay_buffer=args.save_replay_buffer)
 
 
 if __name__ == "__main__":
