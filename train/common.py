@@ -177,6 +177,11 @@ def parse_args(cls: type, argv: list[str] | None = None, description: str | None
 # ---------------------------------------------------------------------------------------------
 # run folders and atomic writes
 # ---------------------------------------------------------------------------------------------
+def _in_root(name: str) -> property:
+    """The read-only path ``root / name`` of a :class:`RunPaths`."""
+    return property(lambda self: self.root / name, doc=f"``root / {name!r}``")
+
+
 @dataclass
 class RunPaths:
     """Where a run writes: ``root/{tb, checkpoints, model.zip, config.json}``."""
@@ -184,21 +189,10 @@ class RunPaths:
     name: str
     root: Path
 
-    @property
-    def tb(self) -> Path:
-        return self.root / "tb"
-
-    @property
-    def checkpoints(self) -> Path:
-        return self.root / "checkpoints"
-
-    @property
-    def model(self) -> Path:
-        return self.root / "model.zip"
-
-    @property
-    def config(self) -> Path:
-        return self.root / "config.json"
+    tb = _in_root("tb")
+    checkpoints = _in_root("checkpoints")
+    model = _in_root("model.zip")
+    config = _in_root("config.json")
 
 
 def start_run(args: CommonArgs, algo: str) -> tuple[VecEnv, RunPaths, str | None]:
