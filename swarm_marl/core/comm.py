@@ -155,20 +155,22 @@ def _zero_diagonal(M: NDArray) -> NDArray:
     return M
 
 
+def _broadcast(value: NDArray, shape: tuple[int, ...], message: str) -> NDArray:
+    """``np.broadcast_to(value, shape)``, or a ValueError ``message.format(shape, value.shape)``."""
+    try:
+        return np.broadcast_to(value, shape)
+    except ValueError as err:
+        raise ValueError(message.format(shape, value.shape)) from err
+
+
 def _apply_weights(
     hears: NDArray[np.bool_], weights: ArrayLike | None
 ) -> NDArray[np.float64]:
     """Adjacency ``a_ij = w_ij`` where ``i`` hears ``j`` (1.0 when ``weights`` is None)."""
     if weights is None:
         return _zero_diagonal(hears.astype(float))
-    weights = np.asarray(weights, dtype=float)
-    try:
-        weights = np.broadcast_to(weights, hears.shape)
-    except ValueError as err:
-        raise ValueError(
-            f"weights must broadcast to the adjacency shape {hears.shape}; "
-            f"got shape {weights.shape}"
-        ) from err
+    weights = _broadcast(np.asarray(weights, dtype=float), hears.shape,
+                         "weights must broadcast to the adjacency shape {}; got shape {}")
     if not np.all(np.isfinite(weights)) or np.any(weights < 0):
         raise ValueError("weights must be finite and non-negative")
     return _zero_diagonal(np.where(hears, weights, 0.0))
@@ -202,13 +204,8 @@ def range_adjacency(
             broadcast to ``(..., n)``, or invalid weights.
     """
     pos = _check_positions(pos)
-    ranges = np.asarray(ranges, dtype=float)
-    try:
-        ranges = np.broadcast_to(ranges, pos.shape[:-1])
-    except ValueError as err:
-        raise ValueError(
-            f"ranges must broadcast to (..., n) = {pos.shape[:-1]}; got shape {ranges.shape}"
-        ) from err
+    ranges = _broadcast(np.asarray(ranges, dtype=float), pos.shape[:-1],
+                        "ranges must broadcast to (..., n) = {}; got shape {}")
     if np.any(np.isnan(ranges)) or np.any(ranges <= 0):
         raise ValueError("ranges must be > 0 (inf allowed, NaN not)")
     hears = pairwise_distances(pos) <= ranges[..., None, :]
@@ -301,21 +298,13 @@ def rssi(
     tx = np.asarray(tx_power_dbm, dtype=float)
     if not np.all(np.isfinite(tx)):
         raise ValueError("tx_power_dbm must be finite")
-    try:
-        tx = np.broadcast_to(tx, pos.shape[:-1])
-    except ValueError as err:
-        raise ValueError(
-            f"tx_power_dbm must broadcast to (..., n) = {pos.shape[:-1]}; got {tx.shape}"
-        ) from err
+    tx = _broadcast(tx, pos.shape[:-1], "tx_power_dbm must broadcast to (..., n) = {}; got {}")
     dist = np.maximum(pairwise_distances(pos), d0)
     power = tx[..., None, :] - pl0 - 10.0 * n_exp * np.log10(dist / d0)
     if shadowing is not None:
         shadowing = check_array("shadowing", shadowing)
-        try:
-            power = power + np.broadcast_to(shadowing, power.shape)
-        except ValueError as err:
-            raise ValueError(f"shadowing must broadcast to (..., n, n) = {power.shape}; got "
-                             f"{shadowing.shape}") from err
+        power = power + _broadcast(shadowing, power.shape,
+                                   "shadowing must broadcast to (..., n, n) = {}; got {}")
     elif sigma > 0:
         power = power + check_generator("rng", rng).normal(0.0, sigma, size=power.shape)
     n = power.shape[-1]
@@ -411,12 +400,7 @@ def drop_packets(
     loss_prob = np.asarray(loss_prob, dtype=float)
     if np.any(np.isnan(loss_prob)) or np.any(loss_prob < 0) or np.any(loss_prob > 1):
         raise ValueError("loss_prob must lie in [0, 1]")
-    try:
-        loss_prob = np.broadcast_to(loss_prob, A.shape)
-    except ValueError as err:
-        raise ValueError(
-            f"loss_prob must broadcast to A's shape {A.shape}; got {loss_prob.shape}"
-        ) from err
+    loss_prob = _broadcast(loss_prob, A.shape, "loss_prob must broadcast to A's shape {}; got {}")
     keep = uniforms >= loss_prob  # u is in [0, 1): p=0 keeps, p=1 drops
     return np.where(keep, A, 0.0)
 
@@ -533,14 +517,8 @@ def resolve_epsilon(A: ArrayLike, epsilon: ArrayLike | None = None) -> NDArray[n
 
 
 def _check_epsilon(epsilon: ArrayLike, d_max: NDArray[np.float64]) -> NDArray[np.float64]:
-    eps = np.asarray(epsilon, dtype=float)
-    try:
-        eps = np.broadcast_to(eps, d_max.shape)
-    except ValueError as err:
-        raise ValueError(
-            f"epsilon must be a scalar or broadcast to the batch shape {d_max.shape}; "
-            f"got shape {eps.shape}"
-        ) from err
+    eps = _broadcast(np.asarray(epsilon, dtype=float), d_max.shape,
+                     "epsilon must be a scalar or broadcast to the batch shape {}; got shape {}")
     bad = ~np.isfinite(eps) | (eps <= 0) | (eps * d_max >= 1.0)
     if np.any(bad):
         first = np.argwhere(bad)[0] if bad.ndim else ()
