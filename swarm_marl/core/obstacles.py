@@ -37,14 +37,19 @@ def _norm(v):
     return np.sqrt(np.einsum("...k,...k->...", v, v))
 
 
+def _unit(rel, dist):
+    """``rel / dist``, the ``+x`` direction where ``dist == 0`` (never NaN)."""
+    unit = np.zeros_like(rel)
+    unit[..., 0] = 1.0
+    safe = dist > 0
+    return np.where(safe[..., None], rel / np.where(safe, dist, 1.0)[..., None], unit)
+
+
 def disc_query(pos: np.ndarray, centers: np.ndarray, radii: np.ndarray):
     """Closest boundary points ``(..., N, M, d)`` and signed distances ``(..., N, M)`` to discs."""
     rel = pos[..., :, None, :] - centers[..., None, :, :]
     dist_c = _norm(rel)
-    unit = np.zeros_like(rel)
-    unit[..., 0] = 1.0
-    safe = dist_c > 0
-    unit = np.where(safe[..., None], rel / np.where(safe, dist_c, 1.0)[..., None], unit)
+    unit = _unit(rel, dist_c)
     r = radii[..., None, :]
     closest = centers[..., None, :, :] + unit * r[..., None]
     return closest, dist_c - r
@@ -88,10 +93,7 @@ def wall_query(pos: np.ndarray, starts: np.ndarray, ends: np.ndarray, half_width
     on_seg = a + t[..., None] * ab
     rel = p - on_seg
     d = _norm(rel)
-    unit = np.zeros_like(rel)
-    unit[..., 0] = 1.0
-    safe = d > 0
-    unit = np.where(safe[..., None], rel / np.where(safe, d, 1.0)[..., None], unit)
+    unit = _unit(rel, d)
     hw = half_widths[..., None, :]
     return on_seg + unit * hw[..., None], d - hw
 
