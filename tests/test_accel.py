@@ -47,12 +47,18 @@ def test_perceive_equals_reference(b, n, d, k_frac, grid, dead, seed):
         assert_same(accel.perceive(pos, alive, 2.0, k, 0.5, cells=cells), ref)
 
 
-def test_cell_list_on_a_large_swarm_equals_reference():
-    rng = np.random.default_rng(1)
-    n = 2500
-    pos = rng.uniform(-40, 40, (1, n, 2))
-    pos[0, 7] = pos[0, 3]  # coincident robots
+def large_swarm(seed, n, half, twin, of):
+    """One swarm of ``n`` robots uniform in ``[-half, half]^2``, robot ``twin`` on robot ``of``
+    (coincident robots), about 2% dead; returns ``(rng, pos, alive)``."""
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-half, half, (1, n, 2))
+    pos[0, twin] = pos[0, of]
     alive = rng.random((1, n)) > 0.02
+    return rng, pos, alive
+
+
+def test_cell_list_on_a_large_swarm_equals_reference():
+    _, pos, alive = large_swarm(1, 2500, 40, twin=7, of=3)
     out = accel.perceive(pos, alive, 3.0, 16, 0.3, cells=True)
     assert_same(out, reference(pos, alive, 3.0, 16, 0.3))
 
@@ -191,12 +197,8 @@ def test_field_of_view_in_the_compiled_kernel_equals_reference(b, n, d, k_frac, 
 
 
 def test_field_of_view_on_a_large_swarm_cell_list_equals_reference():
-    rng = np.random.default_rng(4)
-    n = 1500
-    pos = rng.uniform(-30, 30, (1, n, 2))
-    pos[0, 9] = pos[0, 4]  # coincident robots
-    alive = rng.random((1, n)) > 0.02
-    heading = random_headings(rng, 1, n, 2)
+    rng, pos, alive = large_swarm(4, 1500, 30, twin=9, of=4)
+    heading = random_headings(rng, 1, 1500, 2)
     fov = FieldOfView(heading, 1.5)
     out = accel.perceive(pos, alive, 3.0, 16, 0.3, cells=True, heading=heading,
                          cos_min=fov.cos_min)
