@@ -291,6 +291,16 @@ def _reference_rounds(A, x0, rounds, eps, method, n_bound, gamma=None):
         return {"z": np.array(z), "sigma": np.array(sigma), "flag": np.array(flag),
                 "w": np.array(w), "x": np.array(x)}
 
+    def perron_row(i, inn, p_ii, v):
+        """Row ``i`` of ``P v``: ``p_ii v_i + sum_j eps_i a_ij v_j``, one scalar at a time."""
+        row = []
+        for c in range(len(v[i])):
+            s = p_ii * v[i][c]
+            for j in inn:
+                s += eps[i] * A[i][j] * v[j][c]
+            row.append(s)
+        return row
+
     end_of_round(0)
     history = [snapshot()]
     for k in range(rounds):
@@ -298,18 +308,8 @@ def _reference_rounds(A, x0, rounds, eps, method, n_bound, gamma=None):
         for i in range(n):
             inn = [j for j in range(n) if A[i][j] > 0]
             p_ii = 1.0 - eps[i] * sum(A[i][j] for j in inn)
-            zi = []
-            for c in range(n):
-                s = p_ii * z[i][c]
-                for j in inn:
-                    s += eps[i] * A[i][j] * z[j][c]
-                zi.append(s)
-            px = []
-            for c in range(m):
-                s = p_ii * x[i][c]
-                for j in inn:
-                    s += eps[i] * A[i][j] * x[j][c]
-                px.append(s)
+            zi = perron_row(i, inn, p_ii, z)
+            px = perron_row(i, inn, p_ii, x)
             sig, fl = list(sigma[i]), flag[i]
             if k < last:
                 for j in inn:
