@@ -52,6 +52,15 @@ def advance(env, obs, steps, seed=0):
     return obs
 
 
+def run_metrics(env, pol, seed, steps):
+    """Drive ``env`` from ``reset(seed=seed)`` with ``pol`` for ``steps`` steps, yielding robot
+    0's metrics after each step."""
+    obs, _ = env.reset(seed=seed)
+    for _ in range(steps):
+        obs, rew, term, trunc, infos = env.step(pol.act(obs))
+        yield infos["agent_0"]["metrics"]
+
+
 # ---------------------------------------------------------------------------------------------
 # registry and validation
 # ---------------------------------------------------------------------------------------------
@@ -401,11 +410,8 @@ def test_saturated_velocities_are_applied_exactly():
 def test_local_aggregation_gathers_the_swarm():
     env = agg_env(n_agents=12, max_neighbors=11, dt=0.02)
     pol = baselines.make("local_aggregation", env)
-    obs, infos = env.reset(seed=7)
     start = None
-    for _ in range(300):
-        obs, rew, term, trunc, infos = env.step(pol.act(obs))
-        m = infos["agent_0"]["metrics"]
+    for m in run_metrics(env, pol, seed=7, steps=300):
         start = m["radius_max"] if start is None else start
         assert m["components"] == 1
     assert m["radius_max"] < start
@@ -417,11 +423,8 @@ def test_local_aggregation_gathers_the_swarm():
 def test_virtual_robot_reaches_the_goal_without_contact():
     env = swarm_marl.parallel_env("obstacles", n_agents=10, max_neighbors=9, max_cycles=800)
     pol = baselines.make("virtual_robot", env)
-    obs, _ = env.reset(seed=0)
     reached = False
-    for _ in range(800):
-        obs, rew, term, trunc, infos = env.step(pol.act(obs))
-        m = infos["agent_0"]["metrics"]
+    for m in run_metrics(env, pol, seed=0, steps=800):
         assert m["contacts"] == 0 and m["components"] == 1
         if m["goal_reached"] == 1.0:
             reached = True
@@ -433,9 +436,6 @@ def test_virtual_robot_reaches_the_goal_without_contact():
 def test_swarm_path_following_tracks_the_path():
     env = swarm_marl.parallel_env("path_following", n_agents=5, max_neighbors=4)
     pol = baselines.make("swarm_path_following", env)
-    obs, _ = env.reset(seed=0)
-    for _ in range(1000):
-        obs, rew, term, trunc, infos = env.step(pol.act(obs))
-    m = infos["agent_0"]["metrics"]
+    *_, m = run_metrics(env, pol, seed=0, steps=1000)
     assert m["cross_track_error"] < 0.05 and m["along_track_error"] < 0.05
     assert m["course_error"] < 0.02 and m["components"] == 1
