@@ -140,6 +140,11 @@ def _split_values(
 # --------------------------------------------------------------------------- matrix form
 
 
+def _state_field(name: str, doc: str) -> property:
+    """The read-only ``state.<name>`` of a :class:`DigraphConsensus`."""
+    return property(lambda self: getattr(self.state, name), doc=doc)
+
+
 class DigraphConsensus:
     """Per-round state of the theory §5.2-§5.3 estimators, vectorized over robots and batches.
 
@@ -223,30 +228,11 @@ class DigraphConsensus:
         self.round = 0
         return self
 
-    @property
-    def z(self) -> NDArray[np.float64]:
-        """``(..., n, n)`` estimates, row ``i`` is robot ``i``'s ``z_i``."""
-        return self.state.z
-
-    @property
-    def sigma(self) -> NDArray[np.bool_]:
-        """``(..., n, n)`` bool supports ``sigma_i``."""
-        return self.state.sigma
-
-    @property
-    def flag(self) -> NDArray[np.bool_]:
-        """``(..., n)`` bool flags ``flag_i``."""
-        return self.state.flag
-
-    @property
-    def w(self) -> NDArray[np.float64]:
-        """``(..., n)`` weights ``1/(n z_ii)`` of the corrected method."""
-        return self.state.w
-
-    @property
-    def x0(self) -> NDArray[np.float64]:
-        """``(..., n, m)`` initial values."""
-        return self.state.x0
+    z = _state_field("z", "``(..., n, n)`` estimates, row ``i`` is robot ``i``'s ``z_i``.")
+    sigma = _state_field("sigma", "``(..., n, n)`` bool supports ``sigma_i``.")
+    flag = _state_field("flag", "``(..., n)`` bool flags ``flag_i``.")
+    w = _state_field("w", "``(..., n)`` weights ``1/(n z_ii)`` of the corrected method.")
+    x0 = _state_field("x0", "``(..., n, m)`` initial values.")
 
     @property
     def x(self) -> NDArray[np.float64]:
