@@ -154,6 +154,16 @@ def _bound_series(tr: Trajectory, interaction: Interaction) -> np.ndarray:
     return np.where(np.isfinite(val), val, np.inf)
 
 
+def _local_run(ctx: _Ctx, rng, study: str, label: str, interaction: Interaction, radius: float,
+               n: int, half: float, dt: float, steps: int) -> Trajectory:
+    """Local aggregation of ``ctx.b`` swarms of ``n`` from a connected start in
+    ``[-half, half]^2``, reported and kept to the swarms that stayed connected."""
+    pos0 = connected_start(rng, ctx.b, n, half, radius)
+    tr = simulate(partial(laws.local_aggregation, interaction=interaction, radius=radius), pos0,
+                  dt, steps, interaction=interaction, radius=radius)
+    return ctx.connected(tr, study, label)
+
+
 def _plt():
     import matplotlib
 
@@ -217,11 +227,7 @@ def study_local(ctx: _Ctx) -> None:
     # -- S1: (E) a=1, b=20, c=0.2, r=3, U([-1,1]^2), dt=1e-3 -----------------------------
     ie = Interaction("exponential", a=1.0, b=20.0, c=0.2)
     r1 = 3.0
-    pos0 = connected_start(rng, b, 10, 1.0, r1)
-    steps = int(ctx.horizon(30.0, 6.0) / 1e-3)
-    s1 = simulate(partial(laws.local_aggregation, interaction=ie, radius=r1), pos0, 1e-3, steps,
-                  interaction=ie, radius=r1)
-    s1 = ctx.connected(s1, st, "S1")
+    s1 = _local_run(ctx, rng, st, "S1", ie, r1, 10, 1.0, 1e-3, int(ctx.horizon(30.0, 6.0) / 1e-3))
     ctx.add(st, "Lemma 3.2.1 (P1)", "barycenter drift |x̄(T)-x̄(0)|", s1.barycenter_drift, "<",
             1e-9, "[T]")
     q = _final_graph(s1)
@@ -231,11 +237,8 @@ def study_local(ctx: _Ctx) -> None:
     # -- sparse: thesis plot set a=0.5, b=2, c=1, n=12, r=1.6 ------------------------------
     ip = Interaction("exponential", a=0.5, b=2.0, c=1.0)
     r2 = 1.6
-    pos0 = connected_start(rng, b, 12, 1.5, r2)
-    steps = int(ctx.horizon(40.0, 10.0) / 2e-3)
-    sp = simulate(partial(laws.local_aggregation, interaction=ip, radius=r2), pos0, 2e-3, steps,
-                  interaction=ip, radius=r2)
-    sp = ctx.connected(sp, st, "sparse G")
+    sp = _local_run(ctx, rng, st, "sparse G", ip, r2, 12, 1.5, 2e-3,
+                    int(ctx.horizon(40.0, 10.0) / 2e-3))
     q = _final_graph(sp)
     bnd = bounds.local_bound_linear(ip.beta, ip.a, q.delta_max, 12, q.lambda2)
     ctx.add(st, "Thm 3.3.4 / Eq. (3.3.22), sparse G", "||e(T)||", sp.e_norm[-1], "<=", bnd, "[T]",
@@ -249,11 +252,7 @@ def study_local(ctx: _Ctx) -> None:
             "<=", 1e-12, "[T]")
     # -- S2: (U) a=1, b=0.5, r=3, U([-1.5,1.5]^2), dt=2e-4 ------------------------------------
     iu = Interaction("inverse_square", a=1.0, b=0.5)
-    pos0 = connected_start(rng, b, 10, 1.5, r1)
-    steps = int(ctx.horizon(10.0, 1.0) / 2e-4)
-    s2 = simulate(partial(laws.local_aggregation, interaction=iu, radius=r1), pos0, 2e-4, steps,
-                  interaction=iu, radius=r1)
-    s2 = ctx.connected(s2, st, "S2")
+    s2 = _local_run(ctx, rng, st, "S2", iu, r1, 10, 1.5, 2e-4, int(ctx.horizon(10.0, 1.0) / 2e-4))
     q = _final_graph(s2)
     bnd = bounds.unbounded_local_bound(iu.b, iu.a, q.num_edges, q.lambda2)
     ctx.add(st, "Thm 3.3.5 / Eq. (3.3.35), S2", "||e(T)||", s2.e_norm[-1], "<=", bnd * (1 + 1e-3),
@@ -285,10 +284,7 @@ def study_local(ctx: _Ctx) -> None:
             ("complete G (r=30)", ie, 30.0, 10.0, 1e-3, 1000),
             ("local G (r=6, β=0.086)", Interaction("exponential", a=1.0, b=2.0, c=0.01), 6.0,
              5.0, 2e-3, 2500)]:
-        pos0 = connected_start(rng, b, 10, half, r)
-        tr = simulate(partial(laws.local_aggregation, interaction=inter, radius=r), pos0, dt,
-                      steps, interaction=inter, radius=r)
-        tr = ctx.connected(tr, st, label)
+        tr = _local_run(ctx, rng, st, label, inter, r, 10, half, dt, steps)
         lam = inter.a * tr.lambda2.min(axis=0)
         rho = bounds.finite_time_radius(inter.beta, tr.delta_max.max(axis=0), 10, lam)
         tstar = bounds.finite_time_entry(tr.e_norm[0], rho, lam, theta)
