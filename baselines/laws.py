@@ -59,7 +59,7 @@ from swarm_marl.core.geometry import pairwise_distances
 from swarm_marl.core.graphs import proximity_adjacency
 from swarm_marl.core.interactions import Interaction, interaction_forces, make_interaction
 from swarm_marl.core.obstacles import ObstacleSet, closest_boundary
-from swarm_marl.core.saturation import smooth_saturation
+from swarm_marl.core.saturation import smooth_saturation, velocity_to_action
 
 __all__ = [
     "CUTOFFS",
@@ -76,6 +76,7 @@ __all__ = [
     "saturated_aggregation",
     "saturated_law",
     "swarm_path_following",
+    "unicycle_action",
     "virtual_robot",
 ]
 
@@ -201,6 +202,55 @@ def saturated_law(u: np.ndarray, k: float, u_obstacle: np.ndarray | None = None,
         return u if u_obstacle is None else u + smooth_saturation(u_obstacle, k)
     total = u if u_obstacle is None else u + u_obstacle
     return smooth_saturation(total, k)
+
+
+def unicycle_action(velocity: np.ndarray, heading: np.ndarray, *, max_speed: float,
+                    max_turn_rate: float, saturation: str, offset: float | None = None,
+                    reverse: bool = True) -> np.ndarray:
+    """Unicycle actions ``(a_v, a_ω)`` that move the off-axis point with a law's velocity [L].
+
+    The off-axis feedback linearization (theory §11.8; Siciliano et al., *Robotics: Modelling,
+    Planning and Control*, Ch. 11 (input/output linearization of wheeled robots); Lawton,
+    Beard, Young, IEEE T-RA 2003): the point ``p = x + ℓ h`` at distance ℓ ahead of the axle
+    moves with ``ṗ = v h + ℓ ω h⊥``, which is inverted by ``v = uᵀh``, ``ω = uᵀh⊥ / ℓ``, so ``ṗ = u``: a
+    thesis law written for ẋ = u drives ``p``. The normalised command ``(v/k, ω/ω_max)`` is then
+    inverted through the env's actuator model along its ray
+    (:func:`~swarm_marl.core.saturation.velocity_to_action` on the 2-vector): exact where
+    reachable, else scaled down, which keeps the ratio v/ω (the arc's curvature). With the
+    default ``ℓ = k/ω_max`` the command is the body-frame ``u / k``, so ``p`` obeys exactly the
+    actuator model a single integrator has (``norm``: ``||ṗ|| <= k``).
+
+    Args:
+        velocity: desired velocities ``u`` ``(..., 2)``, in the frame of ``heading`` (the world,
+            or the robot's body frame, where the heading is ``(1, 0)``).
+        heading: unit headings ``h = (cos θ, sin θ)`` ``(..., 2)`` (the ``heading`` observation;
+            renormalised, as float32 observations carry rounding).
+        max_speed: the env's k (> 0).
+        max_turn_rate: the env's ω_max (> 0).
+        saturation: the env's actuator model.
+        offset: ℓ > 0; ``None`` means ``max_speed / max_turn_rate``.
+        reverse: the env's ``reverse``. With ``False`` ``v = max(uᵀh, 0)``, and where ``u``
+            points backwards (``uᵀh < 0``) the robot turns in place towards it,
+            ``ω = ±||u|| / ℓ`` (the sign of ``uᵀh⊥``, + when 0).
+
+    Returns:
+        Actions ``(..., 2)`` in ``[-1, 1]²``.
+    """
+    k = check_real("max_speed", max_speed, low=0.0, low_open=True)
+    w_max = check_real("max_turn_rate", max_turn_rate, low=0.0, low_open=True)
+    ell = k / w_max if offset is None else check_real("offset", offset, low=0.0, low_open=True)
+    u = np.asarray(velocity, dtype=float)
+    h = np.asarray(heading, dtype=float)
+    h = h / np.maximum(_norm(h), 1e-12)[..., None]
+    along = np.einsum("...k,...k->...", u, h)
+    across = u[..., 1] * h[..., 0] - u[..., 0] * h[..., 1]
+    if not reverse:
+        back = along < 0
+        across = np.where(back, np.where(across >= 0, 1.0, -1.0) * _norm(u), across)
+        along = np.maximum(along, 0.0)
+    # (v, ω·k/ω_max): the velocity whose normalised form is (v/k, ω/ω_max)
+    command = np.stack([along, across * (k / (ell * w_max))], axis=-1)
+    return velocity_to_action(command, saturation, k)
 
 
 # ---------------------------------------------------------------------------------------------

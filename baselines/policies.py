@@ -40,6 +40,13 @@ before the saturation (the ``obstacles`` scenario's migration to the goal).
 Environments cap speeds (``norm``: ``||v|| <= max_speed``); a velocity the env cannot apply is
 sent along its own ray at the largest reachable speed (``velocity_to_action``), and
 :attr:`BaselinePolicy.last_unreachable_fraction` reports how often that happened.
+
+Unicycles (``dynamics="unicycle"``, theory §11.8): the law's desired velocity drives the point
+ℓ = ``offset`` ahead of the robot's axle through the off-axis feedback linearization
+(:func:`baselines.laws.unicycle_action`, ``v = uᵀh``, ``ω = uᵀh⊥/ℓ``), with the robot's heading
+h read from its ``heading`` observation; ``offset`` defaults to ``max_speed / max_turn_rate``
+(1/π ≈ 0.32 at the defaults), for which the point obeys the env's actuator model exactly. The
+robot itself trails the point by ℓ, so a law's equilibria and paths hold for the robots up to ℓ.
 """
 
 from __future__ import annotations
@@ -55,8 +62,10 @@ from baselines.laws import (
     neighbor_input,
     obstacle_repulsion,
     saturated_law,
+    unicycle_action,
 )
 from swarm_marl.core._validate import check_choice, check_real
+from swarm_marl.core.dynamics import off_axis_velocity, unicycle_commands
 from swarm_marl.core.interactions import FAMILIES, Interaction, make_interaction
 from swarm_marl.core.saturation import saturate, velocity_to_action
 
@@ -117,7 +126,7 @@ class BaselinePolicy:
         self.n_agents, self.dim = p.n_agents, p.dim
         self.max_speed, self.saturation = p.max_speed, p.saturation
         self.max_neighbors = p.max_neighbors
-        allowed = set(self.PARAMS) | {"interaction", "family", "a", "b", "c"}
+        allowed = set(self.PARAMS) | {"interaction", "family", "a", "b", "c", "offset"}
         unknown = sorted(set(params) - allowed)
         if unknown:
             raise ValueError(f"{self.name} got unknown parameter(s) {unknown}; allowed: "
@@ -131,6 +140,7 @@ class BaselinePolicy:
                              f"{p.visibility_radius:g}; a robot cannot see that far")
         self.params: dict[str, Any] = {"r": self.radius}
         self._configure(params)
+        self._configure_unicycle(params)
         if self.max_neighbors < self.n_agents - 1 and self.name != "gazi_passino":
             warnings.warn(f"{self.name}: env max_neighbors={self.max_neighbors} < n_agents-1="
                           f"{self.n_agents - 1}; a robot with more visible neighbours uses only "
@@ -161,6 +171,26 @@ class BaselinePolicy:
 
     def _configure(self, params: Mapping[str, Any]) -> None:
         """Validate the subclass' parameters into ``self.params``."""
+
+    def _configure_unicycle(self, params: Mapping[str, Any]) -> None:
+        """``offset`` ℓ of the off-axis point on a unicycle env (``self.offset``; ``None`` on a
+        single integrator, where passing it is an error)."""
+        p = self.env_params
+        self.offset = None
+        if getattr(p, "dynamics", "single_integrator") != "unicycle":
+            if "offset" in params:
+                raise ValueError(f"{self.name}: offset is the off-axis point of a unicycle; this "
+                                 "env has dynamics='single_integrator'")
+            return
+        self._require("heading")
+        ell = params.get("offset", p.max_speed / p.max_turn_rate)
+        self.offset = check_real("offset", ell, low=0.0, low_open=True)
+        self.params["offset"] = self.offset
+        if p.max_speed * p.dt / self.offset >= 2.0:
+            warnings.warn(f"{self.name}: offset={self.offset:g} <= max_speed·dt/2 = "
+                          f"{p.max_speed * p.dt / 2:g}: the discrete heading loop of the off-axis "
+                          "linearization (gain dt·k/ℓ) overshoots and may not settle",
+                          BaselineWarning, stacklevel=4)
 
     def _require(self, *names: str) -> None:
         missing = [n for n in names if n not in self.layout.slices]
@@ -200,9 +230,9 @@ class BaselinePolicy:
         Works for one robot ``(obs_dim,)``, one swarm ``(N, obs_dim)`` or a vectorized env's
         ``(B, N, obs_dim)``.
         """
-        v = self.velocity(self.fields(obs))
-        actions = velocity_to_action(v, self.saturation, self.max_speed)
-        applied, _ = saturate(actions, self.saturation, self.max_speed)
+        fields = self.fields(obs)
+        v = self.velocity(fields)
+        actions, applied = self.motion_action(v, fields)
         off = np.sqrt(np.einsum("...k,...k->...", applied - v, applied - v))
         self.last_unreachable_fraction = float(np.mean(off > 1e-6 * self.max_speed)) if off.size else 0.0
         actions = actions.astype(np.float32)
@@ -210,6 +240,28 @@ class BaselinePolicy:
             extra = np.broadcast_to(self._extra_action, actions.shape[:-1] + self._extra_action.shape)
             actions = np.concatenate([actions, extra], axis=-1)
         return actions
+
+    def motion_action(self, v: np.ndarray, fields: Mapping[str, np.ndarray]
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """``(motion actions, applied velocities)`` for desired velocities ``v (..., d)``.
+
+        Single integrator: the env's actuator model inverted
+        (:func:`~swarm_marl.core.saturation.velocity_to_action`). Unicycle: the off-axis
+        linearization (:func:`baselines.laws.unicycle_action`) with the observed ``heading``;
+        the applied velocity is then that of the point ``offset`` ahead of the axle.
+        """
+        if self.offset is None:
+            actions = velocity_to_action(v, self.saturation, self.max_speed)
+            applied, _ = saturate(actions, self.saturation, self.max_speed)
+            return actions, applied
+        p = self.env_params
+        h = np.asarray(fields["heading"], dtype=float)
+        actions = unicycle_action(v, h, max_speed=p.max_speed, max_turn_rate=p.max_turn_rate,
+                                  saturation=p.saturation, offset=self.offset, reverse=p.reverse)
+        speed, omega, _ = unicycle_commands(actions, p.saturation, p.max_speed, p.max_turn_rate,
+                                            p.reverse)
+        h = h / np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-12)
+        return actions, off_axis_velocity(speed, omega, h, self.offset)
 
     def act(self, observations: Mapping[str, Any]) -> dict[str, np.ndarray]:
         """Actions for a PettingZoo observation dict ``{agent: obs}`` (flat or dict obs mode)."""

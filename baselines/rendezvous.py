@@ -13,7 +13,9 @@ incoming links (A5.5), its own index, n (A5.3) and its own initial value x_i⁰.
    ``w_i = 1/(n z_ii)`` (theory §5.3), concurrently with 1,
 4. broadcasts ``(z_i, x_i, sigma_i, flag_i)`` and moves toward x_i (``target="positions"``;
    saturated by :func:`swarm_marl.core.saturation.velocity_to_action`), or reports x_i as
-   its estimate (``target="measurement"``).
+   its estimate (``target="measurement"``). A unicycle (``dynamics="unicycle"``) drives
+   the point ℓ = k/ω_max ahead of its axle with that velocity
+   (:func:`baselines.laws.unicycle_action`, theory §11.8).
 
 with ``p_ij = eps_i a_ij`` and ``p_ii = 1 - eps_i d_i``, ``d_i = Σ_j a_ij`` over the links
 heard this round. ``epsilon="local"`` (default) uses the node-local step
@@ -93,6 +95,7 @@ from typing import Any, ClassVar, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
+from baselines.laws import unicycle_action
 from swarm_marl.core.comm import (
     CONSENSUS_METHODS,
     ConsensusMessage,
@@ -416,7 +419,12 @@ class ConsensusRendezvous:
             moving = moving | ~negative
         if p.target == "positions":
             v = self.gain * (self.x - f["position"].astype(np.float64)) * moving[..., None]
-            out[..., act["motion"]] = velocity_to_action(v, p.saturation, p.max_speed)
+            if p.dynamics == "unicycle":  # the off-axis point, ℓ = k/ω_max (theory §11.8)
+                out[..., act["motion"]] = unicycle_action(
+                    v, f["heading"], max_speed=p.max_speed, max_turn_rate=p.max_turn_rate,
+                    saturation=p.saturation, reverse=p.reverse)
+            else:
+                out[..., act["motion"]] = velocity_to_action(v, p.saturation, p.max_speed)
         else:
             out[..., act["estimate"]] = np.clip(self.x, *p.measurement_range)
         self._refresh_info()

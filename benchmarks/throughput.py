@@ -125,6 +125,32 @@ def run_batched(quick: bool, lambda2: bool) -> list[dict]:
     return out
 
 
+def run_dynamics(quick: bool, b: int = 256, n: int = 10) -> list[dict]:
+    """The batched core (as :func:`run_batched`) on aggregation at (B, N) = (256, 10) with each
+    ``dynamics``: the step cost of the unicycle (arcs, headings, the heading field) against
+    the single integrator, in the same run. Every call steps the same reset state (the same
+    positions for both: headings are drawn last), so both rows time one configuration; a long
+    random walk would spread the swarms differently and change the neighbour counts."""
+    from swarm_marl.scenarios import make_scenario
+
+    out = []
+    for dynamics in ("single_integrator", "unicycle"):
+        sc = make_scenario("aggregation", n_agents=n, dynamics=dynamics)
+        state, _, _ = sc.reset(np.random.default_rng(0), b)
+        pool = [np.random.default_rng(i).uniform(-1, 1, (b, n, 2)) for i in range(4)]
+
+        def step(k, sc=sc, pool=pool, state=state):
+            sc.layout.flatten(sc.step(state, pool[k % 4]).obs)
+
+        r = bench(step, b * n, quick)
+        r.update(system=f"swarm_marl batched core alone, aggregation, dynamics={dynamics}",
+                 n_agents=n, num_envs=b)
+        out.append(r)
+        print(f"  swarm_marl batched {dynamics} B={b} N={n}: {r['agent_steps_per_s']:.4g}",
+              file=sys.stderr)
+    return out
+
+
 def run_sb3(quick: bool) -> list[dict]:
     try:
         import swarm_marl
@@ -347,7 +373,7 @@ def main(argv: list[str] | None = None) -> dict:
     if "torchrl" in parts:
         results += run_torchrl(args.quick) + run_torchrl_vmas(args.quick)
     if "batched" in parts:
-        results += run_batched(args.quick, False)
+        results += run_batched(args.quick, False) + run_dynamics(args.quick)
         if args.lambda2:
             results += run_batched(args.quick, True)
         results += run_floor(args.quick)

@@ -9,7 +9,8 @@ A :class:`FaultModel` is a scenario option (``faults=...`` on every scenario) co
 * **sensing noise**: Gaussian noise on observed relative positions (``position_noise``, metres),
   log-normal range noise from the RSSI path-loss model with shadowing (thesis 6.2:
   ``range_noise_db`` = shadowing σ in dB, ``path_loss_exponent``), and a limited field of view
-  (``field_of_view`` radians centred on the robot's heading = direction of its last motion);
+  (``field_of_view`` radians centred on the robot's heading = direction of its last motion,
+  or with ``dynamics="unicycle"`` the unicycle's heading θ);
 * **actuation noise**: Gaussian velocity noise (``actuation_noise``, a fraction of ``max_speed``)
   and a dead band (``min_speed``: slower commands do not move the robot); the applied velocity
   stays within the saturation model's bound.
@@ -45,6 +46,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from swarm_marl.core._validate import check_choice, check_int, check_real
+from swarm_marl.core.dynamics import HEADING_KEY, heading_vectors
 
 __all__ = ["FAULT_STATE_KEY", "FaultLayer", "FaultModel", "FaultState", "FieldOfView", "NoFaults",
            "apply_actuation", "field_of_view_mask", "make_fault_layer", "make_fault_model",
@@ -426,10 +428,13 @@ class FaultLayer(NoFaults):
         return dataclasses.replace(new, extras=FaultState(heading, fs.drift_vel).write(new.extras))
 
     def visibility(self, state: Any) -> FieldOfView | None:
-        """The :class:`FieldOfView` around each robot's heading (``None`` without one)."""
+        """The :class:`FieldOfView` around each robot's heading (``None`` without one): the
+        direction of its last motion, or a unicycle's heading θ (``extras[HEADING_KEY]``)."""
         if not self.model.limited_fov:
             return None
-        return FieldOfView(FaultState.read(state.extras).heading, self.model.field_of_view)
+        theta = state.extras.get(HEADING_KEY)
+        axis = FaultState.read(state.extras).heading if theta is None else heading_vectors(theta)
+        return FieldOfView(axis, self.model.field_of_view)
 
     def sensing(self, rel_pos: np.ndarray, mask: np.ndarray,
                 rng: np.random.Generator | None) -> np.ndarray:

@@ -21,7 +21,8 @@ the message is learned like the rest of the action, so the policy learns what to
 directed communication graph).
 
 What the policy sees: ``("agents", "observation")`` only, the robot's local observation.
-Positions and velocities (``("agents", "pos")``, ``("agents", "vel")``) are in the env's output
+Positions and velocities (``("agents", "pos")``, ``("agents", "vel")``; with unicycles the
+headings ``("agents", "heading")``, observed as the ``heading`` field) are in the env's output
 but not in the task's observation spec, so an MLP policy never takes them as input; a GNN can
 still build the visibility graph from them (:func:`gnn_config`: ``topology="from_pos"``,
 ``position_key="pos"``, ``edge_radius`` = the visibility radius, relative positions as edge
@@ -46,7 +47,7 @@ from torchrl.envs import EnvBase
 __all__ = ["SwarmTask", "SwarmTaskClass", "gnn_config", "radius_edges"]
 
 #: keys of the env's agent group that are not observations of the robot
-NOT_OBSERVED = ("pos", "vel", "info")
+NOT_OBSERVED = ("pos", "vel", "heading", "info")
 
 
 class SwarmTaskClass(TaskClass):

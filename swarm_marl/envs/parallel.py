@@ -14,6 +14,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from swarm_marl.core._validate import check_choice
+from swarm_marl.core.dynamics import heading_vectors
 from swarm_marl.envs.batched import RENDER_MODES, BatchedSwarmEnv, EngineView, check_render_mode
 from swarm_marl.scenarios import Scenario
 
@@ -70,7 +71,8 @@ class SwarmParallelEnv(EngineView, ParallelEnv):
         self.agents: list[str] = []
         self._action_space = self.engine.action_space
         self._obs_space = self._build_observation_space()
-        self._state_space = spaces.Box(-np.inf, np.inf, (2 * p.n_agents * p.dim,), np.float32)
+        state_size = 2 * p.n_agents * p.dim + (2 * p.n_agents if self.scenario.unicycle else 0)
+        self._state_space = spaces.Box(-np.inf, np.inf, (state_size,), np.float32)
         self._seeded = False
 
     # -- properties ---------------------------------------------------------------------
@@ -83,6 +85,14 @@ class SwarmParallelEnv(EngineView, ParallelEnv):
     def velocities(self) -> np.ndarray:
         """Copy of the velocities applied in the last step ``(n, d)``."""
         return self.engine.state.vel[0].copy()
+
+    @property
+    def headings(self) -> np.ndarray | None:
+        """Copy of the unicycle headings θ ``(n,)`` in radians, ``[-π, π)``; ``None`` with
+        ``dynamics="single_integrator"``. ``reset(options={"initial_headings": (n,)})`` sets
+        them."""
+        theta = self.engine.state.heading
+        return None if theta is None else theta[0].copy()
 
     @property
     def swarm_state(self):
@@ -118,7 +128,8 @@ class SwarmParallelEnv(EngineView, ParallelEnv):
 
     @property
     def state_space(self) -> spaces.Space:
-        """Space of :meth:`state`: all positions then all velocities, flattened."""
+        """Space of :meth:`state`: all positions then all velocities, flattened (then, with the
+        unicycle, every robot's ``(cos θ, sin θ)``)."""
         return self._state_space
 
     # -- API ------------------------------------------------------------------------------
@@ -163,9 +174,13 @@ class SwarmParallelEnv(EngineView, ParallelEnv):
         return obs, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
-        """Global state for centralized critics: positions then velocities, float32."""
+        """Global state for centralized critics: positions then velocities, float32 (then,
+        with the unicycle, every robot's ``(cos θ, sin θ)``)."""
         st = self.engine.state
-        return np.concatenate([st.pos[0].ravel(), st.vel[0].ravel()]).astype(np.float32)
+        parts = [st.pos[0].ravel(), st.vel[0].ravel()]
+        if st.heading is not None:
+            parts.append(heading_vectors(st.heading[0]).ravel())
+        return np.concatenate(parts).astype(np.float32)
 
     def render(self):
         if self.render_mode is None:

@@ -41,10 +41,11 @@ semantics are those of ``DummyVecEnv``):
   batched draw: see :mod:`swarm_marl.envs.batched`). It returns ``[s] * num_envs``, the root seed of every
   slot (not ``s + k``: the N slots of a swarm share one generator).
 * ``get_attr(name)`` returns one value per slot: swarm-level values (``params``,
-  ``scenario``, ``observation_layout``, ``max_cycles``, ``positions``, ``velocities``, ``alive``,
+  ``scenario``, ``observation_layout``, ``max_cycles``, ``positions``, ``velocities``,
+  ``headings`` (unicycle θ, ``None`` for the single integrator), ``alive``,
   ``t``, ``np_random``, ``render_mode``; unknown names fall back to the scenario, then its
   params, e.g. ``"n_agents"``) are repeated for the N slots of a swarm; ``swarm_index``,
-  ``agent_index``, ``agent_id``, ``position`` and ``velocity`` are per slot. ``set_attr``
+  ``agent_index``, ``agent_id``, ``position``, ``velocity`` and ``heading`` are per slot. ``set_attr``
   changes ``max_cycles`` (for all slots at once only: it is shared) or stores a per-slot user
   attribute. ``env_method("render")`` renders the slot's swarm. ``env_is_wrapped`` is all
   ``False``.
@@ -130,10 +131,14 @@ class _SlotView:
     np_random = property(lambda self: self._venv.batched.rngs[self.swarm_index])
     positions = property(lambda self: self._venv.batched.state.pos[self.swarm_index].copy())
     velocities = property(lambda self: self._venv.batched.state.vel[self.swarm_index].copy())
+    headings = property(lambda self: None if (h := self._venv.batched.state.heading) is None
+                        else h[self.swarm_index].copy())
     alive = property(lambda self: self._venv.batched.state.alive[self.swarm_index].copy())
     t = property(lambda self: int(self._venv.batched.state.t[self.swarm_index]))
     position = property(lambda self: self.positions[self.agent_index])
     velocity = property(lambda self: self.velocities[self.agent_index])
+    heading = property(lambda self: None if (h := self.headings) is None
+                       else float(h[self.agent_index]))
 
     def render(self):
         """An ``uint8 (H, W, 3)`` image of this slot's swarm."""

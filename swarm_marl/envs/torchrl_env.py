@@ -30,10 +30,16 @@ key                                             shape            meaning
                                                                  visibility graph (e.g. a GNN's
                                                                  ``from_pos`` topology); **not**
                                                                  part of the observation
+``("agents", "heading")``                       ``[B, N, 1]``    unicycle headings θ (radians,
+                                                                 float32; only with
+                                                                 ``dynamics="unicycle"``)
 ==============================================  ===============  ==============================
 
 Partial resets follow TorchRL's ``"_reset"`` mask (``[B, 1]``): only those swarms are reset,
-each from its own generator. ``env.set_seed(s)`` re-seeds the engine (swarm ``b`` draws from
+each from its own generator. ``env.reset(options={...})`` passes the engine's reset options
+(``initial_positions``, with the unicycle ``initial_headings``; see
+:meth:`swarm_marl.envs.batched.BatchedSwarmEnv.reset`).
+``env.set_seed(s)`` re-seeds the engine (swarm ``b`` draws from
 ``SeedSequence(s).spawn(B)[b]``, as on every route), so the same seed and actions give the
 same trajectories as the PettingZoo, Gymnasium and SB3 views. ``env.lambda2()`` computes λ2
 of each swarm's current graph on request.
@@ -137,6 +143,7 @@ class SwarmTorchRLEnv(EngineView, EnvBase):
             "observation": Bounded(low, high, (b, n, lay.size), device=dev, dtype=torch.float32),
             "pos": Unbounded((b, n, d), device=dev),
             "vel": Unbounded((b, n, d), device=dev),
+            **({"heading": Unbounded((b, n, 1), device=dev)} if self.scenario.unicycle else {}),
             "info": info,
         }, shape=(b, n), device=dev)
         metrics = Composite({k: Unbounded((b, 1), device=dev) for k in self._metric_names},
@@ -173,14 +180,16 @@ class SwarmTorchRLEnv(EngineView, EnvBase):
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         e = self.engine
         mask = None if tensordict is None else tensordict.get("_reset", None)
+        # env.reset(options={...}): the engine's reset options (initial_positions, ...)
+        options = kwargs.get("options")
         if mask is None or e._state is None:
-            e.reset()
+            e.reset(options=options)
         else:
             idx = np.flatnonzero(mask.reshape(e.num_swarms, -1).any(-1).cpu().numpy())
             if len(idx) == e.num_swarms:
-                e.reset()
+                e.reset(options=options)
             elif len(idx):
-                e.reset_swarms(idx)
+                e.reset_swarms(idx, options)
         finished = e.finished
         zeros_b = np.zeros((e.num_swarms, 1), bool)
         agent_done = finished[..., None]
@@ -218,7 +227,10 @@ class SwarmTorchRLEnv(EngineView, EnvBase):
     # -- helpers --------------------------------------------------------------------------
     def _state_entries(self) -> dict[str, np.ndarray]:
         st = self.engine.state
-        return {"pos": st.pos.astype(np.float32), "vel": st.vel.astype(np.float32)}
+        out = {"pos": st.pos.astype(np.float32), "vel": st.vel.astype(np.float32)}
+        if st.heading is not None:
+            out["heading"] = st.heading[..., None].astype(np.float32)
+        return out
 
     def _terms_td(self, out) -> dict[str, np.ndarray]:
         return {k: out.terms[k][..., None].astype(np.float32) for k in self._term_names}

@@ -11,6 +11,9 @@ Action space
 ------------
 ``Box(-1, 1, (dim,), float32)`` per agent: a velocity command scaled by ``max_speed`` and then
 saturated by ``saturation`` (``norm``: ||v|| <= k; ``box``: per axis; ``smooth``: Eq. 4.1.1).
+With ``dynamics="unicycle"`` (``dim=2``): ``(a_v, a_ω)``, saturated by the same model as a
+2-vector, then scaled to the forward speed v (``max_speed``) and the turn rate ω
+(``max_turn_rate``); the robot moves along its heading only (:mod:`swarm_marl.core.dynamics`).
 
 Observation space
 -----------------
@@ -27,7 +30,10 @@ field                   shape       bounds             meaning
 ``neighbor_mask``       (K,)        [0, 1]             1 for a filled slot, 0 for an empty one
 ======================  ==========  =================  =================================================
 
-Slots are sorted by distance (ties by robot index); nothing beyond r is visible.
+Slots are sorted by distance (ties by robot index); nothing beyond r is visible. With
+``dynamics="unicycle"`` a field ``heading`` (2,) in [-1, 1], ``(cos θ, sin θ)``, follows
+``velocity``; with ``body_frame=True`` the velocity and the neighbour vectors are expressed in
+the robot's own frame (x-axis along its heading) and ``heading`` is ``(1, 0)``.
 
 Rewards
 -------
@@ -50,7 +56,8 @@ Starting state
 --------------
 Positions uniform in ``[-s, s]^d`` with ``s = init_spread`` (default: scaled with n to a mean
 degree of about ``2 ln n + 4``), resampled until the proximity graph is connected; zero
-velocities. ``reset(options={"initial_positions": array(n, d)})`` fixes the start.
+velocities. ``reset(options={"initial_positions": array(n, d)})`` fixes the start. With the
+unicycle, headings are uniform in [-π, π) (``options["initial_headings"]``: ``(n,)`` radians).
 
 Episode end
 -----------
@@ -62,12 +69,18 @@ All :class:`~swarm_marl.scenarios.base.ScenarioParams` fields (``n_agents=10``, 
 ``visibility_radius=3``, ``max_speed=1``, ``dt=0.05``, ``max_cycles=500``, ``max_neighbors``,
 ``saturation="norm"``, ``interaction`` (exponential a=0.5, b=2, c=1: δ≈1.177, β≈0.858),
 ``reward_weights``, ``collision_distance=0.25``, ``init_spread``, ``connected_start=True``,
-``max_init_tries=100``, ``compute_lambda2`` (default off: λ2 on request), ``faults``), plus
-the adapter's ``render_mode``, ``obs_mode`` and ``out_of_bounds``.
+``max_init_tries=100``, ``compute_lambda2`` (default off: λ2 on request), ``faults``,
+``backend``, ``dynamics="single_integrator"`` (or ``"unicycle"``), ``max_turn_rate=π``,
+``reverse=True``, ``body_frame=False``), plus the adapter's ``render_mode``, ``obs_mode`` and
+``out_of_bounds``.
 
 Version history
 ---------------
 * v0: initial release.
+* v0 (additive): ``dynamics="unicycle"`` (ẋ = v (cos θ, sin θ), θ̇ = ω; actions (v, ω); the
+  ``heading`` field; ``max_turn_rate``, ``reverse``, ``body_frame``; theory §11.8). The default
+  ``dynamics="single_integrator"`` keeps the layout and the trajectories bit for bit, so the
+  version stays 0.
 """
 
 from __future__ import annotations

@@ -15,18 +15,28 @@ A scenario is one file that defines
   ``observe_extra``         their values ``{name: (B, N, *shape)}``                     no
   ``reward_terms``          ``{term: (B, N)}``, each signed as a reward                 no
   ``terminations``          ``(B, N)`` booleans                                          no
+  ``command``               applied velocities (and unicycle turn rates) of actions     no
   ``advance``               the next state from applied velocities (dynamics)           no
+  ``advance_heading``       the unicycle headings after the step                        no
   ``extra_metrics``         ``{name: (B,)}`` swarm metrics beyond the common ones       no
   ========================  ==========================================================  ========
 
 The base class composes them into :meth:`Scenario.step`, a pure function of (state, actions):
-saturate → ``faults.before_dynamics`` → ``advance`` → ``apply_extra_actions`` →
-``faults.after_dynamics`` → ``perceive`` (the :class:`~swarm_marl.core.LocalGraph`, built once)
-→ observations, rewards, terminations and metrics. ``faults`` is the scenario's fault layer
+saturate (:meth:`Scenario.command`) → ``faults.before_dynamics`` → ``advance`` →
+``advance_heading`` (unicycle only) → ``apply_extra_actions`` → ``faults.after_dynamics`` →
+``perceive`` (the :class:`~swarm_marl.core.LocalGraph`, built once) → observations, rewards,
+terminations and metrics. ``faults`` is the scenario's fault layer
 (:class:`~swarm_marl.core.faults.FaultLayer`, or :class:`~swarm_marl.core.faults.NoFaults`
 whose hooks change nothing), built from ``params.faults``. Perception and observations run on
 the backend chosen by ``params.backend``, resolved once when the scenario is built. Time limits,
 auto-reset and agent dicts belong to the adapters in :mod:`swarm_marl.envs`, not here.
+
+Dynamics (:mod:`swarm_marl.core.dynamics`, docs/theory.md §11.8): ``dynamics="single_integrator"``
+(default, ẋ = u) or ``"unicycle"`` (planar scenarios: ẋ = v (cos θ, sin θ), θ̇ = ω, actions
+``(v, ω)``). The unicycle's chord velocity is what ``advance`` integrates, so a scenario's
+``advance`` override works for both; the heading θ turns in ``advance_heading``, after it, and
+is kept in ``state.extras[HEADING_KEY]``. With ``body_frame=True`` the fields named in
+:attr:`Scenario.vector_fields` are rotated into each robot's own frame after ``observe_extra``.
 """
 
 from __future__ import annotations
@@ -42,6 +52,15 @@ from swarm_marl.core import accel
 from swarm_marl.core import rewards as R
 from swarm_marl.core._validate import check_choice, check_int, check_real
 from swarm_marl.core.context import LocalGraph
+from swarm_marl.core.dynamics import (
+    DYNAMICS,
+    HEADING_KEY,
+    chord_velocity,
+    heading_vectors,
+    to_body_frame,
+    unicycle_commands,
+    wrap_heading,
+)
 from swarm_marl.core.faults import make_fault_layer, make_fault_model
 from swarm_marl.core.geometry import pairwise_distances
 from swarm_marl.core.graphs import connected_components, proximity_adjacency
@@ -105,6 +124,19 @@ class ScenarioParams:
             (the dense reference) or ``"auto"`` (numba when installed, unless the environment
             variable ``SWARM_MARL_BACKEND`` names another); resolved when the scenario is
             built. Both give identical trajectories.
+        dynamics: ``"single_integrator"`` (ẋ = u, the thesis; default) or ``"unicycle"``
+            (ẋ = v (cos θ, sin θ), θ̇ = ω; needs ``dim=2``): the motion actions are then
+            ``(v, ω)``, scaled by ``max_speed`` and ``max_turn_rate``, the observation gains the
+            ``heading`` field and the state a heading per robot (docs/theory.md §11.8).
+        max_turn_rate: ω_max in rad/s (> 0; unicycle only), the turn rate of ``a_ω = 1``.
+            Default π (half a turn per second; with k = 1 the off-axis baselines' ℓ = k/ω_max
+            ≈ 0.32 is about 0.1·r at the default r = 3).
+        reverse: whether a unicycle may drive backwards; ``False`` clips ``a_v`` at 0 before the
+            actuator model (unicycle only).
+        body_frame: express every relative vector of the observation (own velocity, neighbours,
+            obstacle points, goal, guidance) in the robot's own frame, x-axis along its
+            heading, so that a policy is rotation invariant (unicycle only; not offered by a
+            scenario that observes world-frame positions, e.g. ``rendezvous``).
     """
 
     n_agents: int = 10
@@ -124,6 +156,13 @@ class ScenarioParams:
     compute_lambda2: bool | None = False
     faults: Any = None
     backend: str = "auto"
+    dynamics: str = "single_integrator"
+    max_turn_rate: float = math.pi
+    reverse: bool = True
+    body_frame: bool = False
+
+    #: why this scenario offers no ``body_frame`` ("" when it does)
+    NO_BODY_FRAME: ClassVar[str] = ""
 
     #: reward terms of the scenario and their default weights
     DEFAULT_REWARD_WEIGHTS: ClassVar[dict[str, float]] = {
@@ -166,6 +205,7 @@ class ScenarioParams:
         if self.faults is not None:
             self.faults.check_n(n)
         check_choice("backend", self.backend, accel.BACKENDS)
+        self._check_dynamics()
         weights = dict(self.DEFAULT_REWARD_WEIGHTS)
         if self.reward_weights is not None:
             if not isinstance(self.reward_weights, Mapping):
@@ -177,6 +217,30 @@ class ScenarioParams:
                                      f"scenario: {sorted(weights)}")
                 weights[key] = check_real(f"reward_weights[{key!r}]", w)
         s("reward_weights", weights)
+
+    def _check_dynamics(self) -> None:
+        """Validate ``dynamics``, ``max_turn_rate``, ``reverse`` and ``body_frame``."""
+        s = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        check_choice("dynamics", self.dynamics, DYNAMICS)
+        unicycle = self.dynamics == "unicycle"
+        if unicycle and self.dim != 2:
+            raise ValueError(f"dynamics='unicycle' is planar: it needs dim=2, got dim={self.dim} "
+                             "(use dynamics='single_integrator' in 3-D)")
+        s("max_turn_rate", check_real("max_turn_rate", self.max_turn_rate, low=0.0,
+                                      low_open=True, high=SCALE_MAX))
+        for name in ("reverse", "body_frame"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+            s(name, bool(getattr(self, name)))
+        if not self.reverse and not unicycle:
+            raise ValueError("reverse=False needs dynamics='unicycle' (a single integrator has "
+                             f"no forward direction), got dynamics={self.dynamics!r}")
+        if self.body_frame and not unicycle:
+            raise ValueError("body_frame=True needs dynamics='unicycle' (the body frame is the "
+                             f"frame of the robot's heading), got dynamics={self.dynamics!r}")
+        if self.body_frame and self.NO_BODY_FRAME:
+            raise ValueError(f"body_frame=True is not available in {type(self).__name__}: "
+                             f"{self.NO_BODY_FRAME}")
 
     @property
     def spread(self) -> float:
@@ -227,7 +291,9 @@ class SwarmState:
         extras: scenario-specific per-swarm arrays, each with leading axis B. With faults, the
             fault layer's state is the entry ``extras["faults"]``
             (:data:`~swarm_marl.core.faults.FAULT_STATE_KEY`), read
-            and written through :class:`~swarm_marl.core.faults.FaultState`.
+            and written through :class:`~swarm_marl.core.faults.FaultState`. With
+            ``dynamics="unicycle"`` the headings θ ``(B, N)`` are ``extras[HEADING_KEY]``
+            (:attr:`heading`).
     """
 
     pos: np.ndarray
@@ -235,6 +301,12 @@ class SwarmState:
     alive: np.ndarray
     t: np.ndarray
     extras: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def heading(self) -> np.ndarray | None:
+        """Unicycle headings θ ``(B, N)`` in radians, ``[-π, π)`` (the live array); ``None``
+        under the single integrator."""
+        return self.extras.get(HEADING_KEY)
 
     def copy(self) -> "SwarmState":
         return SwarmState(self.pos.copy(), self.vel.copy(), self.alive.copy(), self.t.copy(),
@@ -364,11 +436,21 @@ class Scenario:
             for but not installed).
         faults: the fault layer built from ``params.faults``
             (:func:`~swarm_marl.core.faults.make_fault_layer`).
+        unicycle: whether ``params.dynamics == "unicycle"``.
     """
 
     name: ClassVar[str] = ""
     version: ClassVar[int] = 0
     Params: ClassVar[type[ScenarioParams]] = ScenarioParams
+    #: reset options of this scenario beyond ``initial_positions`` (see :attr:`reset_options`)
+    RESET_OPTIONS: ClassVar[tuple[str, ...]] = ()
+    #: observation fields whose last axis is a world-frame planar vector: ``body_frame=True``
+    #: rotates them into the robot's frame. The names are the vocabulary the scenarios share
+    #: (a field absent from a layout is skipped); a scenario adding a vector field under
+    #: another name extends this tuple.
+    vector_fields: ClassVar[tuple[str, ...]] = (
+        "velocity", "neighbor_rel_pos", "neighbor_rel_vel", "obstacle_rel_pos",
+        "goal_direction", "guidance_velocity")
 
     def __init__(self, params: ScenarioParams | None = None, **kwargs: Any) -> None:
         if params is None:
@@ -380,7 +462,11 @@ class Scenario:
                              f"{type(params).__name__}")
         self.params = params
         self.backend = accel.resolve_backend(params.backend)
-        self.faults = make_fault_layer(params.faults, params.max_speed, params.saturation,
+        self.unicycle = params.dynamics == "unicycle"
+        # a unicycle's applied (chord) velocity has ||c|| <= k under every actuator model, so
+        # actuation noise keeps it inside the norm bound
+        self.faults = make_fault_layer(params.faults, params.max_speed,
+                                       "norm" if self.unicycle else params.saturation,
                                        params.visibility_radius)
         self.layout = ObservationLayout(self.observation_fields())
         self._cohesion_scale = R.cohesion_scale(params.interaction, params.visibility_radius)
@@ -390,8 +476,12 @@ class Scenario:
         """Common fields (own velocity, neighbour count, neighbour slots) around the extras."""
         p = self.params
         d, k, r, v = p.dim, p.max_neighbors, p.visibility_radius, p.max_speed
+        own = [ObsField("velocity", (d,), -v, v, "own velocity applied in the last step")]
+        if self.unicycle:
+            own.append(ObsField("heading", (2,), -1.0, 1.0,
+                                "(cos θ, sin θ) of the own heading; (1, 0) with body_frame"))
         return [
-            ObsField("velocity", (d,), -v, v, "own velocity applied in the last step"),
+            *own,
             *self.extra_fields(),
             ObsField("neighbor_count", (1,), 0.0, float(max(p.n_agents - 1, 0)),
                      "number of robots within r (all of them, not only the K slots)"),
@@ -405,6 +495,12 @@ class Scenario:
         """Scenario-specific observation fields (placed after ``velocity``)."""
         return []
 
+    @property
+    def reset_options(self) -> tuple[str, ...]:
+        """Reset options this scenario reads beyond ``initial_positions`` (the engine warns
+        about others): :data:`RESET_OPTIONS`, plus ``initial_headings`` with the unicycle."""
+        return self.RESET_OPTIONS + (("initial_headings",) if self.unicycle else ())
+
     # -- hooks ----------------------------------------------------------------------------
     def initial_state(self, rng: np.random.Generator, batch: int,
                       options: Mapping[str, Any] | None = None) -> SwarmState:
@@ -412,7 +508,9 @@ class Scenario:
 
         ``options["initial_positions"]`` (``(n, d)`` or ``(batch, n, d)``) fixes the start;
         otherwise positions are uniform in ``[-s, s]^d`` (``s = params.spread``), resampled
-        until the proximity graph is connected when ``params.connected_start``.
+        until the proximity graph is connected when ``params.connected_start``. With the
+        unicycle, ``options["initial_headings"]`` (``(n,)`` or ``(batch, n)``, radians) fixes
+        the headings; otherwise they are uniform in ``[-π, π)``, drawn after everything else.
         """
         p = self.params
         n, d = p.n_agents, p.dim
@@ -432,8 +530,27 @@ class Scenario:
         zeros = np.zeros((batch, n, d))
         extras = self.initial_extras(rng, batch, pos)
         extras.update(self.faults.initial_extras(batch, n, d))
+        if self.unicycle:
+            extras[HEADING_KEY] = self.initial_headings(rng, batch, options.get("initial_headings"))
         return SwarmState(pos=pos.copy(), vel=zeros, alive=np.ones((batch, n), bool),
                           t=np.zeros(batch, np.int64), extras=extras)
+
+    def initial_headings(self, rng: np.random.Generator, batch: int,
+                         given: Any = None) -> np.ndarray:
+        """Unicycle headings at reset ``(batch, n)``: ``given`` (``(n,)`` or ``(batch, n)``,
+        wrapped into ``[-π, π)``), or uniform in ``[-π, π)``."""
+        n = self.params.n_agents
+        if given is None:
+            return rng.uniform(-math.pi, math.pi, size=(batch, n))
+        theta = np.asarray(given, dtype=float)
+        if theta.shape == (n,):
+            theta = np.broadcast_to(theta, (batch, n))
+        elif theta.shape != (batch, n):
+            raise ValueError(f"options['initial_headings'] must have shape ({n},) or "
+                             f"({batch}, {n}), got {theta.shape}")
+        if not np.all(np.isfinite(theta)):
+            raise ValueError("options['initial_headings'] must be finite")
+        return wrap_heading(theta)
 
     def sample_positions(self, rng: np.random.Generator, batch: int) -> np.ndarray:
         """Uniform positions in the starting box, resampling disconnected swarms (vectorized)."""
@@ -470,10 +587,38 @@ class Scenario:
         """Values of :meth:`extra_fields`, ``{name: (B, N, *shape)}``."""
         return {}
 
+    def command(self, state: SwarmState, motion: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """The saturate stage: applied velocities of the motion actions ``(B, N, d)``.
+
+        Returns ``(vel (B, N, d), turn_rate (B, N) or None, saturated (B, N))``. Single
+        integrator: ``vel`` is the saturated command (:func:`~swarm_marl.core.saturation.saturate`)
+        and there is no turn rate. Unicycle: the actions are ``(a_v, a_ω)``
+        (:func:`~swarm_marl.core.dynamics.unicycle_commands`) and ``vel`` is the chord velocity
+        of the arc driven from the current heading
+        (:func:`~swarm_marl.core.dynamics.chord_velocity`).
+        """
+        p = self.params
+        if not self.unicycle:
+            vel, saturated = saturate(motion, p.saturation, p.max_speed)
+            return vel, None, saturated
+        v, omega, saturated = unicycle_commands(motion, p.saturation, p.max_speed,
+                                                p.max_turn_rate, p.reverse)
+        return chord_velocity(state.extras[HEADING_KEY], v, omega, p.dt), omega, saturated
+
     def advance(self, state: SwarmState, vel: np.ndarray) -> SwarmState:
-        """Dynamics: the next state when robots apply ``vel`` for one period (x' = u)."""
+        """Dynamics: the next state when robots apply ``vel`` for one period (x' = u; for the
+        unicycle ``vel`` is the chord velocity, so this is its exact arc end point too)."""
         return SwarmState(integrate(state.pos, vel, self.params.dt), vel, state.alive,
                           state.t + 1, state.extras)
+
+    def advance_heading(self, state: SwarmState, new: SwarmState,
+                        turn_rate: np.ndarray) -> SwarmState:
+        """Unicycle only: ``new`` with headings ``θ + ω·dt`` (wrapped into ``[-π, π)``) for
+        the robots alive in ``state`` (after this step's failures); the others keep theirs."""
+        theta = state.extras[HEADING_KEY]
+        turned = wrap_heading(theta + self.params.dt * np.where(state.alive, turn_rate, 0.0))
+        return dataclasses.replace(new, extras={**new.extras, HEADING_KEY: turned})
 
     def reward_terms(self, state: SwarmState, graph: LocalGraph, vel: np.ndarray) -> dict[str, np.ndarray]:
         """The common terms: cohesion, collision, connectivity, effort (each ``(B, N)``)."""
@@ -508,7 +653,8 @@ class Scenario:
         return (np.full(self.action_size, -1.0, np.float32), np.full(self.action_size, 1.0, np.float32))
 
     def split_actions(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """``(motion (B, N, d), extra (B, N, action_size - d) or None)``."""
+        """``(motion (B, N, d), extra (B, N, action_size - d) or None)``; with the unicycle the
+        motion part is ``(a_v, a_ω)``."""
         d = self.params.dim
         if actions.shape[-1] == d:
             return actions, None
@@ -557,7 +703,25 @@ class Scenario:
             obs["neighbor_mask"][...] = graph.nb_mask
         for name, value in self.observe_extra(state, graph).items():
             obs[name][...] = value
+        if self.unicycle:
+            self._observe_heading(state, obs)
         return obs
+
+    def _observe_heading(self, state: SwarmState, obs: ObsFields) -> None:
+        """Fill ``heading``; with ``body_frame`` rotate the :attr:`vector_fields` in place
+        (clipped to their bounds, which a rotated clipped vector may leave)."""
+        h = heading_vectors(state.extras[HEADING_KEY])  # (B, N, 2)
+        if not self.params.body_frame:
+            obs["heading"][...] = h
+            return
+        obs["heading"][...] = (1.0, 0.0)
+        lay = self.layout
+        for f in lay.fields:
+            if f.name not in self.vector_fields:
+                continue
+            view = obs[f.name]
+            axes = h.reshape(h.shape[:2] + (1,) * (view.ndim - 3) + (2,))
+            view[...] = np.clip(to_body_frame(view.astype(np.float64), axes), f.low, f.high)
 
     def metrics(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
         """Swarm metrics ``{name: (B,)}``: cohesion radii, min distance, collisions, graph."""
@@ -599,12 +763,13 @@ class Scenario:
                 already checked finite and inside :meth:`action_bounds` by the adapter.
             rng: generator for stochastic fault options (failures, noise); unused otherwise.
         """
-        p = self.params
         motion, extra = self.split_actions(actions)
-        vel, saturated = saturate(motion, p.saturation, p.max_speed)
+        vel, turn_rate, saturated = self.command(state, motion)
         state, vel = self.faults.before_dynamics(state, vel, rng)
         saturated &= state.alive
         new = self.advance(state, vel)
+        if turn_rate is not None:
+            new = self.advance_heading(state, new, turn_rate)
         if extra is not None:
             new = self.apply_extra_actions(new, extra)
         new = self.faults.after_dynamics(state, new, vel)

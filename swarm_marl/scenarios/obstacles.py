@@ -39,6 +39,10 @@ Action space
 ------------
 ``Box(-1, 1, (dim,), float32)`` per agent: a velocity command scaled by ``max_speed`` and then
 saturated by ``saturation`` (``norm``: ||v|| <= k; ``box``: per axis; ``smooth``: Eq. 4.1.1).
+With ``dynamics="unicycle"`` (``dim=2``): ``(a_v, a_ω)``, forward speed and turn rate; the
+observation gains ``heading`` (2,) = ``(cos θ, sin θ)`` after ``velocity``, and with
+``body_frame=True`` the velocity, obstacle points, goal direction and neighbour vectors are
+expressed in the robot's frame (theory §11.8; :mod:`swarm_marl.scenarios.base`).
 
 Observation space
 -----------------
@@ -132,6 +136,10 @@ Version history
   trained model sees changes, which is why the version (bumped when dynamics, observations
   or rewards change) stays 0. K_o > 1 is opt-in: ``obstacle_rel_pos`` becomes (K_o, d) and
   ``obstacle_mask`` (K_o,), with the v0 values in slot 0.
+* v0 (additive): ``dynamics="unicycle"`` (actions (v, ω), the ``heading`` field,
+  ``max_turn_rate``, ``reverse``, ``body_frame``; theory §11.8). The default
+  ``dynamics="single_integrator"`` keeps the layout and the trajectories bit for bit, so the
+  version stays 0.
 """
 
 from __future__ import annotations

@@ -28,6 +28,9 @@ Action space
 ------------
 ``Box(-1, 1, (2,), float32)`` per agent: a velocity command scaled by ``max_speed`` and then
 saturated by ``saturation`` (``norm``: ||v|| <= k; ``box``: per axis; ``smooth``: Eq. 4.1.1).
+With ``dynamics="unicycle"`` (the USVs of the thesis cannot move sideways): ``(a_v, a_ω)``,
+saturated as a 2-vector, then scaled to the forward speed v (``max_speed``) and the turn rate ω
+(``max_turn_rate``) (:mod:`swarm_marl.core.dynamics`).
 
 Observation space
 -----------------
@@ -53,6 +56,11 @@ field                   shape       bounds             meaning
 ``neighbor_mask``       (K,)        [0, 1]             1 for a filled slot, 0 for an empty one
 ======================  ==========  =================  =============================================
 
+With ``dynamics="unicycle"`` a field ``heading`` (2,) in [-1, 1], ``(cos θ, sin θ)``, follows
+``velocity``. With ``body_frame=True`` the velocity, ``guidance_velocity``, ``obstacle_rel_pos``
+and the neighbour vectors are expressed in the robot's own frame (x-axis along its heading),
+``heading`` is ``(1, 0)``, and ``path_error`` (already in the path's Frenet frame) is unchanged.
+
 Rewards
 -------
 Per robot, ``Σ_term reward_weights[term] · term`` with (defaults in brackets):
@@ -75,7 +83,8 @@ P(s_a) + ``start_offset``·n(s_a) with s_a = ``start_abscissa`` and n the left n
 initial cross-track error is about ``start_offset``; the default -3 starts outside the CCW
 circle). The virtual target starts at the closest abscissa to the barycenter, with ψ̂ equal to
 the path tangent there (ψ̃ = 0). Zero velocities. ``reset(options={"initial_positions":
-array(n, 2)})`` fixes the start.
+array(n, 2)})`` fixes the start. With the unicycle, headings are uniform in [-π, π)
+(``options["initial_headings"]``: ``(n,)`` radians).
 
 Episode end
 -----------
@@ -110,6 +119,11 @@ r = 3) and max speed k = 1: lengths by 1/4 (R = 15, k_φ = 0.4), U = 0.4·k so t
 Version history
 ---------------
 * v0: initial release.
+* v0 (additive): ``dynamics="unicycle"`` (ẋ = v (cos θ, sin θ), θ̇ = ω; actions (v, ω); the
+  ``heading`` field; ``max_turn_rate``, ``reverse``, ``body_frame``; theory §11.8). The guidance
+  law still runs on the barycenter of the robots' positions. The default
+  ``dynamics="single_integrator"`` keeps the layout and the trajectories bit for bit, so the
+  version stays 0.
 """
 
 from __future__ import annotations

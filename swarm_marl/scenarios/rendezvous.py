@@ -41,6 +41,12 @@ message            S           ±``message_bound``      broadcast to the out-nei
                                                        saturated (the env clips it to the bounds)
 =================  ==========  ======================  ==========================================
 
+With ``dynamics="unicycle"`` (``dim=2``) the motion block is ``(a_v, a_ω)``: forward speed and
+turn rate (:mod:`swarm_marl.core.dynamics`), and the observation gains the world-frame
+``heading`` (2,) = ``(cos θ, sin θ)`` after ``velocity``. ``body_frame`` is not offered: the
+robots agree on a point of the world frame, so their observation (own position, initial value,
+messages) is world-frame by nature.
+
 with S = ``message_size`` (default :func:`swarm_marl.core.comm.consensus_message_size` =
 3n + 2m + 1, the layout
 the baseline uses: ``[z_hi (n) | z_lo (n) | x_hi (m) | x_lo (m) | sigma (n) | flag (1)]``; see
@@ -139,6 +145,9 @@ Version history
 * v0: initial release.
 * v0 (additive): ``message_delay`` (communication delay). Its default 0 keeps the earlier
   behaviour bit for bit, so the version stays 0.
+* v0 (additive): ``dynamics="unicycle"`` (actions (v, ω), the ``heading`` field,
+  ``max_turn_rate``, ``reverse``; theory §11.8). The default ``dynamics="single_integrator"``
+  keeps the layout and the trajectories bit for bit, so the version stays 0.
 """
 
 from __future__ import annotations
@@ -296,6 +305,12 @@ class RendezvousParams(ScenarioParams):
 
     DEFAULT_REWARD_WEIGHTS = {"distance_to_target": 1.0, "disagreement": 0.5, "effort": 0.05,
                               "collision": 0.0}
+
+    NO_BODY_FRAME: ClassVar[str] = (
+        "the robots agree on a point of the world frame (their observation holds the own "
+        "position, the initial value and consensus messages in world coordinates), so it has "
+        "no rotation-invariant form; use body_frame=False (the heading field then gives the "
+        "world-frame heading)")
 
     def __post_init__(self) -> None:
         super().__post_init__()
