@@ -131,6 +131,12 @@ def _where(mask: NDArray[np.bool_], new: ConsensusState, old: ConsensusState) ->
     return ConsensusState(*(pick(a, b) for a, b in zip(new, old, strict=True)))
 
 
+def _state_field(name: str, doc: str) -> property:
+    """The read-only ``state.<name>`` of a :class:`ConsensusRendezvous` (None before the first call)."""
+    return property(lambda self: None if self.state is None else getattr(self.state, name),
+                    doc=doc)
+
+
 class ConsensusRendezvous:
     """The ``consensus_rendezvous`` baseline (see the module docstring).
 
@@ -276,18 +282,12 @@ class ConsensusRendezvous:
         self._warned = False
 
     # the state's fields, ``(B, N, ...)`` (None before the first call)
-    z = property(lambda self: None if self.state is None else self.state.z,
-                 doc="left-eigenvector estimates z_i, ``(B, N, N)``")
-    sigma = property(lambda self: None if self.state is None else self.state.sigma,
-                     doc="supports sigma_i, ``(B, N, N)`` bool")
-    flag = property(lambda self: None if self.state is None else self.state.flag,
-                    doc="verification flags, ``(B, N)`` bool")
-    w = property(lambda self: None if self.state is None else self.state.w,
-                 doc="corrected-method weights w_i, ``(B, N)``")
-    x = property(lambda self: None if self.state is None else self.state.x,
-                 doc="consensus values x_i, ``(B, N, m)``")
-    round = property(lambda self: None if self.state is None else self.state.round,
-                     doc="update rounds per robot, ``(B, N)`` (-1: never started)")
+    z = _state_field("z", "left-eigenvector estimates z_i, ``(B, N, N)``")
+    sigma = _state_field("sigma", "supports sigma_i, ``(B, N, N)`` bool")
+    flag = _state_field("flag", "verification flags, ``(B, N)`` bool")
+    w = _state_field("w", "corrected-method weights w_i, ``(B, N)``")
+    x = _state_field("x", "consensus values x_i, ``(B, N, m)``")
+    round = _state_field("round", "update rounds per robot, ``(B, N)`` (-1: never started)")
 
     def _allocate(self, b: int) -> None:
         n, m = self.n, self.m
