@@ -282,6 +282,16 @@ def _check_alive(alive, pos: np.ndarray) -> np.ndarray | None:
     return alive
 
 
+def _check_law(pos, alive, interaction, **positive: float) -> tuple:
+    """The checked inputs of a pure law: ``(pos, alive, interaction, *positive values)``, each
+    ``positive`` keyword checked finite and > 0 under its name, in order."""
+    pos = _check_pos(pos)
+    alive = _check_alive(alive, pos)
+    interaction = make_interaction(interaction)
+    return (pos, alive, interaction,
+            *(check_real(name, value, low=0.0, low_open=True) for name, value in positive.items()))
+
+
 def _mask_dead(vel: np.ndarray, alive: np.ndarray | None) -> np.ndarray:
     return vel if alive is None else vel * alive[..., None]
 
@@ -376,9 +386,7 @@ def gazi_passino(pos: np.ndarray, interaction: Interaction, alive: np.ndarray | 
     Returns:
         Velocities ``(B, N, d)``.
     """
-    pos = _check_pos(pos)
-    alive = _check_alive(alive, pos)
-    interaction = make_interaction(interaction)
+    pos, alive, interaction = _check_law(pos, alive, interaction)
     dist = pairwise_distances(pos)
     adj = complete_adjacency(pos.shape[-2], alive, pos.shape[:-2])
     return _mask_dead(interaction_forces(interaction, pos, dist, adj), alive)
@@ -402,10 +410,7 @@ def local_aggregation(pos: np.ndarray, interaction: Interaction, radius: float,
     Returns:
         Velocities ``(B, N, d)``.
     """
-    pos = _check_pos(pos)
-    alive = _check_alive(alive, pos)
-    interaction = make_interaction(interaction)
-    radius = check_real("radius", radius, low=0.0, low_open=True)
+    pos, alive, interaction, radius = _check_law(pos, alive, interaction, radius=radius)
     dist, adj = _graph(pos, radius, adjacency, alive)
     return _mask_dead(interaction_forces(interaction, pos, dist, adj), alive)
 
@@ -440,11 +445,7 @@ def saturated_aggregation(pos: np.ndarray, interaction: Interaction, radius: flo
     Returns:
         Velocities ``(B, N, d)`` with ``||ẋ_i|| < k``.
     """
-    pos = _check_pos(pos)
-    alive = _check_alive(alive, pos)
-    interaction = make_interaction(interaction)
-    radius = check_real("radius", radius, low=0.0, low_open=True)
-    k = check_real("k", k, low=0.0, low_open=True)
+    pos, alive, interaction, radius, k = _check_law(pos, alive, interaction, radius=radius, k=k)
     u_o = _obstacle_term(pos, obstacles, obstacle_range, obstacle_gain, cutoff, radius,
                          per_obstacle)
     dist, adj = _graph(pos, radius, adjacency, alive)
@@ -485,11 +486,7 @@ def virtual_robot(pos: np.ndarray, interaction: Interaction, radius: float, k: f
     Returns:
         Velocities ``(B, N, d)``.
     """
-    pos = _check_pos(pos)
-    alive = _check_alive(alive, pos)
-    interaction = make_interaction(interaction)
-    radius = check_real("radius", radius, low=0.0, low_open=True)
-    k = check_real("k", k, low=0.0, low_open=True)
+    pos, alive, interaction, radius, k = _check_law(pos, alive, interaction, radius=radius, k=k)
     u_o = _obstacle_term(pos, obstacles, obstacle_range, obstacle_gain, cutoff, radius,
                          per_obstacle=False)
     dist, adj = _graph(pos, radius, adjacency, alive)
