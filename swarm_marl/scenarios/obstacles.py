@@ -261,6 +261,27 @@ def _perp_basis(e: np.ndarray) -> np.ndarray:
     return np.linalg.svd(e[None, :])[2][1:]
 
 
+def _route(start_center: np.ndarray, goal: np.ndarray):
+    """``(start, goal, length, e, perp)`` of the straight start→goal route: its length, its unit
+    axis ``e`` and an orthonormal basis ``perp`` (rows) of the lateral directions."""
+    start = np.asarray(start_center, float)
+    goal = np.asarray(goal, float)
+    axis = goal - start
+    length = float(np.linalg.norm(axis))
+    e = axis / length
+    return start, goal, length, e, _perp_basis(e)
+
+
+def _clear_of_start_and_goal(c: np.ndarray, margin: np.ndarray, start: np.ndarray,
+                             start_half: float, goal: np.ndarray,
+                             goal_radius: float) -> np.ndarray:
+    """Whether each point of ``c`` ``(M, d)`` lies farther than its ``margin`` ``(M,)`` from the
+    start box ``[start − h, start + h]^d`` and from the goal ball."""
+    _, d_box = box_query(c[:, None, :], (start - start_half)[None], (start + start_half)[None])
+    d_goal = np.linalg.norm(c - goal, axis=-1) - goal_radius
+    return (d_box[:, 0, 0] > margin) & (d_goal > margin)
+
+
 def random_obstacle_field(rng: np.random.Generator, batch: int, *, dim: int, n_discs: int,
                           n_walls: int, start_center: np.ndarray, start_half: float,
                           goal: np.ndarray, goal_radius: float, field_half_width: float,
@@ -281,12 +302,7 @@ def random_obstacle_field(rng: np.random.Generator, batch: int, *, dim: int, n_d
     Raises:
         ValueError: when no valid layout is found in ``max_tries`` rounds.
     """
-    start = np.asarray(start_center, float)
-    goal = np.asarray(goal, float)
-    axis = goal - start
-    length = float(np.linalg.norm(axis))
-    e = axis / length
-    perp = _perp_basis(e)
+    start, goal, length, e, perp = _route(start_center, goal)
 
     def centres(count: int) -> np.ndarray:
         lam = rng.uniform(0.0, length, count)
@@ -294,9 +310,7 @@ def random_obstacle_field(rng: np.random.Generator, batch: int, *, dim: int, n_d
         return start + lam[:, None] * e + lat @ perp
 
     def clear(c: np.ndarray, rb: np.ndarray) -> np.ndarray:
-        _, d_box = box_query(c[:, None, :], (start - start_half)[None], (start + start_half)[None])
-        d_goal = np.linalg.norm(c - goal, axis=-1) - goal_radius
-        return (d_box[:, 0, 0] > rb + gap) & (d_goal > rb + gap)
+        return _clear_of_start_and_goal(c, rb + gap, start, start_half, goal, goal_radius)
 
     def place(m: int, rb: np.ndarray, what: str) -> np.ndarray:
         rb = rb.reshape(-1)
@@ -361,12 +375,7 @@ def clustered_obstacle_field(rng: np.random.Generator, batch: int, *, dim: int, 
     Raises:
         ValueError: when a disc cannot be placed in ``max_tries`` rounds.
     """
-    start = np.asarray(start_center, float)
-    goal = np.asarray(goal, float)
-    axis = goal - start
-    length = float(np.linalg.norm(axis))
-    e = axis / length
-    perp = _perp_basis(e)
+    start, goal, length, e, perp = _route(start_center, goal)
     near = start_half * float(np.abs(e).sum())  # the start box's extent along the axis
     mid = 0.5 * (near + length - goal_radius)
     # lateral offset uniform in the (d-1)-ball of radius R_c: the route meets the cluster
@@ -385,9 +394,7 @@ def clustered_obstacle_field(rng: np.random.Generator, batch: int, *, dim: int, 
 
     def bad_rows(rows: np.ndarray, j: int, c: np.ndarray) -> np.ndarray:
         r = radii[rows, j]
-        _, d_box = box_query(c[:, None, :], (start - start_half)[None], (start + start_half)[None])
-        d_goal = np.linalg.norm(c - goal, axis=-1) - goal_radius
-        bad = (d_box[:, 0, 0] <= r + gap) | (d_goal <= r + gap)
+        bad = ~_clear_of_start_and_goal(c, r + gap, start, start_half, goal, goal_radius)
         if j:
             sep = np.linalg.norm(c[:, None, :] - discs[rows, :j], axis=-1)
             bad |= (sep < r[:, None] + radii[rows, :j] + gap).any(axis=-1)
