@@ -41,7 +41,7 @@ def _perron_vector_local(A, fraction):
 
 @pytest.mark.parametrize("n, seed, cycles", [(6, 0, 150), (20, 1, 420)])
 def test_reaches_the_true_average_where_plain_consensus_does_not(n, seed, cycles):
-    env = swarm_marl.parallel_env("rendezvous", n_agents=n, max_cycles=cycles,
+    env = swarm_marl.parallel_env("rendezvous", agent_infos=True, n_agents=n, max_cycles=cycles,
                                   compute_lambda2=False)
     policy = ConsensusRendezvous(env)
     infos = _run(env, policy, seed=seed)
@@ -75,7 +75,7 @@ def test_exact_on_the_s6_ring_with_chords_digraph():
 
 def test_measurement_target():
     n = 8
-    env = swarm_marl.parallel_env("rendezvous", n_agents=n, target="measurement",
+    env = swarm_marl.parallel_env("rendezvous", agent_infos=True, n_agents=n, target="measurement",
                                   measurement_dim=3, max_cycles=300, compute_lambda2=False)
     policy = ConsensusRendezvous(env)
     infos = _run(env, policy, seed=4)

@@ -173,7 +173,7 @@ def test_agents_list_semantics_and_truncation(name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_infos_and_rewards_are_consistent(name):
-    env = swarm_marl.parallel_env(name, max_cycles=20, **SMALL)
+    env = swarm_marl.parallel_env(name, agent_infos=True, max_cycles=20, **SMALL)
     rng = np.random.default_rng(4)
     obs, infos = env.reset(seed=4)
     assert set(infos) == set(env.agents)

@@ -22,7 +22,8 @@ from swarm_marl.scenarios import SwarmState, make_scenario
 
 
 def rollout(n=8, steps=40, seed=0, **kw):
-    env = swarm_marl.parallel_env("aggregation", n_agents=n, max_cycles=steps, **kw)
+    env = swarm_marl.parallel_env("aggregation", n_agents=n, max_cycles=steps, agent_infos=True,
+                                  **kw)
     obs, _ = env.reset(seed=seed)
     env.action_space("agent_0").seed(seed)  # one Box object is shared by all agents
     history = []

@@ -58,7 +58,7 @@ def run_metrics(env, pol, seed, steps):
     obs, _ = env.reset(seed=seed)
     for _ in range(steps):
         obs, rew, term, trunc, infos = env.step(pol.act(obs))
-        yield infos["agent_0"]["metrics"]
+        yield env.metrics
 
 
 # ---------------------------------------------------------------------------------------------

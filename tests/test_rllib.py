@@ -37,7 +37,8 @@ def _seeded_actions(env, rng: np.random.Generator, agents) -> dict:
 
 @pytest.mark.parametrize("name", NAMES)
 def test_wrapper_resets_and_steps_like_the_pettingzoo_env(name):
-    cfg = EnvContext({"scenario": name, "n_agents": N, "max_cycles": 5}, worker_index=1)
+    cfg = EnvContext({"scenario": name, "n_agents": N, "max_cycles": 5, "agent_infos": True},
+                     worker_index=1)
     env = rllib_ppo.make_env(cfg)
     raw = swarm_marl.parallel_env(name, n_agents=N, max_cycles=5)
     agents = raw.possible_agents

@@ -233,7 +233,8 @@ def test_consensus_rendezvous_under_delay(delay):
     corrected estimates agree on a biased value; ``delay="hold"`` is exact again."""
     n, seed = 6, 0
     make = lambda cycles: swarm_marl.parallel_env(  # noqa: E731
-        "rendezvous", n_agents=n, max_cycles=cycles, message_delay=delay, compute_lambda2=False)
+        "rendezvous", n_agents=n, max_cycles=cycles, message_delay=delay, compute_lambda2=False,
+        agent_infos=True)
     env = make(300)
     naive = ConsensusRendezvous(env)
     _run_policy(env, naive, seed)

@@ -125,3 +125,27 @@ def test_central_view_stops_acting_for_and_rewarding_failed_robots():
     np.testing.assert_array_equal(obs.reshape(N, -1)[1], 0.0)
     active = eng.last.active[0]
     assert rew == pytest.approx(eng.last.reward[0][active].mean())
+
+
+def test_metrics_cost_nothing_unless_read_and_keep_the_pre_reset_state(monkeypatch):
+    """A step computes the swarm metrics only when someone reads them; read after an auto-reset
+    they still describe the step's own (pre-reset) state."""
+    from swarm_marl.scenarios.aggregation import Aggregation
+
+    calls = []
+    original = Aggregation.metrics
+    monkeypatch.setattr(Aggregation, "metrics",
+                        lambda self, s, g: calls.append(1) or original(self, s, g))
+    venv = swarm_marl.sb3_vec_env("aggregation", num_swarms=2, seed=3, n_agents=4, max_cycles=3)
+    twin = BatchedSwarmEnv("aggregation", num_swarms=2, seed=3, n_agents=4, max_cycles=3,
+                           autoreset=False)
+    venv.reset()
+    twin.reset()
+    act = np.random.default_rng(0).uniform(-1, 1, (3, 8, 2))
+    for a in act:
+        _, _, dones, _ = venv.step(a.astype(np.float32))
+        twin.step(a.astype(np.float32).astype(np.float64).reshape(2, 4, 2))
+    assert dones.all() and not calls  # three steps, an auto-reset, no metric computed
+    for key, value in twin.last.metrics.items():  # the twin never reset
+        np.testing.assert_array_equal(venv.metrics[key], value)
+    assert calls

@@ -337,7 +337,7 @@ def test_vec_env_slots_match_the_pettingzoo_env_agent_by_agent(rng):
     starts = venv.batched.state.pos.copy()
     pz = []
     for b in range(2):
-        env = swarm_marl.parallel_env("aggregation", n_agents=N, max_cycles=T)
+        env = swarm_marl.parallel_env("aggregation", n_agents=N, max_cycles=T, agent_infos=True)
         o, _ = env.reset(seed=0, options={"initial_positions": starts[b]})
         for i in range(N):
             np.testing.assert_allclose(obs[b * N + i], o[f"agent_{i}"], atol=1e-6)

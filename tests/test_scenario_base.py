@@ -7,6 +7,7 @@ Generic checks run over every registered scenario (``swarm_marl.scenario_names()
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 
 import numpy as np
 import pytest
@@ -35,7 +36,7 @@ N = 6
 
 
 def _assert_tree_close(a, b, what=""):
-    if isinstance(a, dict):
+    if isinstance(a, Mapping):  # dicts and the steps' LazyMetrics
         assert a.keys() == b.keys(), what
         for k in a:
             _assert_tree_close(a[k], b[k], f"{what}.{k}")

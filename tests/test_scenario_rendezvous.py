@@ -162,14 +162,14 @@ def test_fixed_topology_is_frozen_and_position_topology_follows_positions():
 
 def test_given_adjacency_and_non_sc_start():
     A = comm.ring_with_chords(6, np.random.default_rng(9))
-    env = swarm_marl.parallel_env("rendezvous", n_agents=6, adjacency=A)
+    env = swarm_marl.parallel_env("rendezvous", agent_infos=True, n_agents=6, adjacency=A)
     env.reset(seed=0)
     np.testing.assert_allclose(env.swarm_state.extras["adjacency"][0], A, rtol=1e-7)
     B = A.copy()
     B[0] = 0.0  # robot 0 hears nobody
     with pytest.raises(ValueError, match="adjacency"):
-        swarm_marl.parallel_env("rendezvous", n_agents=6, adjacency=B)
-    env = swarm_marl.parallel_env("rendezvous", n_agents=6, adjacency=B,
+        swarm_marl.parallel_env("rendezvous", agent_infos=True, n_agents=6, adjacency=B)
+    env = swarm_marl.parallel_env("rendezvous", agent_infos=True, n_agents=6, adjacency=B,
                                   require_strongly_connected=False)
     env.reset(seed=0)
     _, _, _, _, infos = env.step({a: np.zeros(env.scenario.action_size, np.float32)
@@ -204,7 +204,8 @@ def test_messages_are_delivered_to_out_neighbours_only_heaviest_first():
 
 def test_packet_loss_drops_links_at_the_configured_rate():
     rate = 0.3
-    env = swarm_marl.parallel_env("rendezvous", n_agents=20, packet_loss=rate, max_cycles=200)
+    env = swarm_marl.parallel_env("rendezvous", agent_infos=True, n_agents=20, packet_loss=rate,
+                                  max_cycles=200)
     env.reset(seed=11)
     zero = {a: np.zeros(env.scenario.action_size, np.float32) for a in env.agents}
     sent = kept = 0
@@ -216,7 +217,7 @@ def test_packet_loss_drops_links_at_the_configured_rate():
     assert sent > 10_000
     assert abs(kept / sent - (1 - rate)) < 0.02
     for p, expect in ((0.0, 1.0), (1.0, 0.0)):
-        env = swarm_marl.parallel_env("rendezvous", n_agents=8, packet_loss=p)
+        env = swarm_marl.parallel_env("rendezvous", agent_infos=True, n_agents=8, packet_loss=p)
         env.reset(seed=12)
         *_, infos = env.step({a: np.zeros(env.scenario.action_size, np.float32)
                               for a in env.agents})
@@ -249,7 +250,7 @@ def test_link_uniforms_are_uniform_and_batched_equals_per_swarm():
 
 
 def test_metrics_and_rewards_measure_distance_to_the_true_average():
-    env = swarm_marl.parallel_env("rendezvous", n_agents=6, max_cycles=50)
+    env = swarm_marl.parallel_env("rendezvous", agent_infos=True, n_agents=6, max_cycles=50)
     env.reset(seed=14)
     x0 = env.swarm_state.pos[0].copy()
     target = x0.mean(axis=0)
@@ -269,7 +270,7 @@ def test_metrics_and_rewards_measure_distance_to_the_true_average():
         assert t["distance_to_target"] == pytest.approx(-err[i] / scale, rel=1e-12)
         assert rewards[a] == pytest.approx(sum(w[k] * v for k, v in t.items()), rel=1e-12)
     # measurement target: the reported estimate is what is scored
-    env = swarm_marl.parallel_env("rendezvous", n_agents=4, target="measurement",
+    env = swarm_marl.parallel_env("rendezvous", agent_infos=True, n_agents=4, target="measurement",
                                   measurements=[1.0, 2.0, 3.0, 6.0])
     env.reset(seed=0)
     act = {a: np.zeros(env.scenario.action_size, np.float32) for a in env.agents}
@@ -336,7 +337,7 @@ def test_unreachable_strongly_connected_start_raises():
 def test_transmission_range_follows_the_visibility_radius():
     """Issue: with r = 8 the fixed default ranges (2, 4) could not sample a strongly connected
     start (the spread grows with r). ``transmission_range=None`` is (2r/3, 4r/3) now."""
-    env = swarm_marl.parallel_env("rendezvous", visibility_radius=8.0)
+    env = swarm_marl.parallel_env("rendezvous", agent_infos=True, visibility_radius=8.0)
     p = env.params
     assert p.transmission_range == pytest.approx((16 / 3, 32 / 3))
     assert p.is_derived("transmission_range")

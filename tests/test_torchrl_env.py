@@ -71,7 +71,7 @@ def test_specs_layout_like_vmas_and_check_env_specs(name):
 @pytest.mark.parametrize("name", NAMES)
 def test_rollout_is_the_engine_trajectory(name):
     T = 9  # crosses one truncation at max_cycles = 6 and its partial auto-reset
-    env = _env(name, seed=5)
+    env = _env(name, seed=5, swarm_metrics=True)
     pol = TanhPolicy(env.full_observation_spec["agents", "observation"].shape[-1],
                      env.full_action_spec["agents", "action"].shape[-1])
     td = env.rollout(T, policy=pol, break_when_any_done=False)
@@ -159,12 +159,17 @@ def test_cpu_outputs_share_memory_with_the_engine():
     assert np.shares_memory(td["next", "agents", "observation"].numpy(), env.engine.obs)
 
 
-def test_lambda2_on_request_only():
+def test_metrics_and_lambda2_on_request_only():
     env = _env("aggregation")
     td = env.rand_step(env.reset())
-    assert "lambda2" not in td["next", "info"].keys()
+    assert "info" not in td["next"].keys()  # no swarm metric computed by default
+    assert "lambda2" not in env.engine.last.metrics  # ... but there on request
+    assert env.engine.last.metrics["radius_max"].shape == (B,)
     lam = env.lambda2()
     assert lam.shape == (B,) and (lam >= 0).all()
+    with_metrics = _env("aggregation", swarm_metrics=True)
+    td = with_metrics.rand_step(with_metrics.reset())
+    assert "radius_max" in td["next", "info"].keys() and "lambda2" not in td["next", "info"].keys()
 
 
 def test_bad_actions_follow_the_shared_rules():

@@ -18,7 +18,8 @@ def _fields(env, obs, agent):
 
 
 def _env(n, **kw):
-    return swarm_marl.parallel_env("aggregation", n_agents=n, visibility_radius=R, **kw)
+    return swarm_marl.parallel_env("aggregation", n_agents=n, visibility_radius=R,
+                                   **{"agent_infos": True, **kw})
 
 
 def test_isolated_agent_sees_nothing_and_is_penalised():

@@ -101,9 +101,9 @@ def rollouts(scenario: str, policies: list[str], seed: int, env_kwargs: dict) ->
         act = pol.build(env, seed)
         traj, radius, mind = [env.positions], [], []
         while env.agents:
-            obs, _, _, _, infos = env.step(act({a: obs[a] for a in env.agents}))
+            obs, _, _, _, _ = env.step(act({a: obs[a] for a in env.agents}))
             traj.append(env.positions)
-            m = next(iter(infos.values()))["metrics"]
+            m = env.metrics
             radius.append(m["radius_max"])
             mind.append(m["min_distance"])
         out[pol.label] = {"traj": np.stack(traj), "radius": np.array(radius),

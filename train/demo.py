@@ -42,10 +42,10 @@ def run_episode(scenario: str, policy: str, n_agents: int, steps: int, seed: int
     while env.agents:
         if frame_every and len(traj) % frame_every == 1:
             frames.append(env.render())
-        obs, rewards, _, _, infos = env.step(act({a: obs[a] for a in env.agents}))
+        obs, rewards, _, _, _ = env.step(act({a: obs[a] for a in env.agents}))
         ret += float(np.mean(list(rewards.values())))
         traj.append(env.positions)
-        metrics.append(next(iter(infos.values()))["metrics"])
+        metrics.append(env.metrics)
     if frame_every:
         frames.append(env.render())
     env.close()

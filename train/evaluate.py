@@ -110,7 +110,13 @@ def _model_policy(spec: str, env) -> Callable[[dict], dict]:
 
 
 def run_episode(scenario: str, policy: PolicySpec, seed: int, env_kwargs: dict) -> dict[str, float]:
-    """One seeded episode; returns its metrics (see the module docstring)."""
+    """One seeded episode; returns its metrics (see the module docstring).
+
+    ``policy`` is a :class:`PolicySpec` or any object with a ``label`` and a
+    ``build(env, seed) -> act(observations) -> actions`` method (e.g. a trained BenchMARL policy
+    from :mod:`train.benchmark`); it is built after ``env.reset(seed=seed)``, so every policy
+    starts from the same seeded state.
+    """
     # evaluation asks for λ2 every step (training routes never pay for it)
     env = swarm_marl.parallel_env(scenario, **{"compute_lambda2": True, **env_kwargs})
     obs, _ = env.reset(seed=seed)
@@ -120,12 +126,13 @@ def run_episode(scenario: str, policy: PolicySpec, seed: int, env_kwargs: dict) 
     rows: list[dict] = []
     effort = []
     while env.agents:
-        obs, rewards, _, _, infos = env.step(act({a: obs[a] for a in env.agents}))
+        obs, rewards, _, _, _ = env.step(act({a: obs[a] for a in env.agents}))
         for a, r in rewards.items():
             ret[env._index[a]] += r
-        info = next(iter(infos.values()))
-        rows.append(info["metrics"])
-        effort.append(np.mean([-i["reward_terms"].get("effort", 0.0) for i in infos.values()]))
+        rows.append(env.metrics)  # the arrays of the step, not per-agent info copies
+        acted = env.engine.last.active[0]
+        eff = env.reward_terms.get("effort")
+        effort.append(float(np.mean(-eff[acted])) if eff is not None and acted.any() else 0.0)
     out = _episode_metrics(env, rows, effort)
     out["return"] = float(ret.mean())
     env.close()
@@ -177,11 +184,14 @@ def _episode_metrics(env, rows: list[dict], effort: list[float]) -> dict[str, fl
     return {k: float(v) for k, v in out.items()}
 
 
-def evaluate(scenario: str, policies: list[str], seeds: list[int], env_kwargs: dict,
+def evaluate(scenario: str, policies: list, seeds: list[int], env_kwargs: dict,
              progress: bool = True) -> list[dict]:
-    """All (policy, seed) episodes; each row has ``policy``, ``seed`` and the metrics."""
+    """All (policy, seed) episodes; each row has ``policy``, ``seed`` and the metrics.
+
+    ``policies`` holds spec strings (see :class:`PolicySpec`) or policy objects with a ``label``
+    and a ``build`` method (see :func:`run_episode`)."""
     rows = []
-    jobs = [(PolicySpec(p), s) for p in policies for s in seeds]
+    jobs = [(p if hasattr(p, "build") else PolicySpec(p), s) for p in policies for s in seeds]
     it = jobs
     if progress:
         try:

@@ -48,9 +48,9 @@ def saturate(actions: np.ndarray, model: str, max_speed: float) -> tuple[np.ndar
     """
     if model == "norm":
         speed = _norm(actions)
-        active = speed > 1.0
-        scale = np.where(active, 1.0 / np.maximum(speed, 1.0), 1.0)
-        return actions * (max_speed * scale)[..., None], active
+        scale = 1.0 / np.maximum(speed, 1.0)  # exactly 1.0 where speed <= 1
+        scale *= max_speed
+        return actions * scale[..., None], speed > 1.0
     if model == "box":
         clipped = np.clip(actions, -1.0, 1.0)
         active = np.any(clipped != actions, axis=-1)

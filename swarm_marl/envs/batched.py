@@ -166,8 +166,8 @@ class BatchedStep:
         names = list(self.terms)
         if not names:
             return [[{} for _ in row] for row in self.reward]
-        vals = np.stack([self.terms[k] for k in names], axis=-1).tolist()
-        return [[dict(zip(names, v, strict=True)) for v in row] for row in vals]
+        cols = [self.terms[k].tolist() for k in names]
+        return [[dict(zip(names, v)) for v in zip(*rows)] for rows in zip(*cols)]
 
 
 class BatchedSwarmEnv:
@@ -215,6 +215,9 @@ class BatchedSwarmEnv:
         self.action_space = spaces.Box(lo, hi, (self.action_size,), np.float32)
         self._act_low = np.asarray(lo, np.float64)
         self._act_high = np.asarray(hi, np.float64)
+        # every component's range contains [max(low), min(high)]: inside it, no per-entry check
+        self._inner_low = float(self._act_low.max())
+        self._inner_high = float(self._act_high.min())
         self.reset_options = BASE_RESET_OPTIONS + tuple(getattr(scenario, "reset_options", ()))
         self._max_cycles = p.max_cycles
         self._state: SwarmState | None = None
@@ -257,6 +260,13 @@ class BatchedSwarmEnv:
         if self._state is None:
             raise RuntimeError("call reset() before step() or reading the state")
         return self._state
+
+    @property
+    def headings(self) -> np.ndarray | None:
+        """Copy of the unicycle headings θ ``(B, N)`` (radians in ``[-π, π)``), or ``None``
+        with ``dynamics="single_integrator"``."""
+        theta = self.state.heading
+        return None if theta is None else theta.copy()
 
     @property
     def graph(self) -> LocalGraph:
@@ -323,7 +333,10 @@ class BatchedSwarmEnv:
             options: passed to the scenario's ``initial_state``: one dict for all swarms, in
                 which ``"initial_positions"`` may be ``(N, d)`` (the same start for every
                 swarm) or ``(B, N, d)`` (one per swarm), or a list of B dicts (one per swarm).
-                Unknown keys are ignored with a warning naming the known ones.
+                With ``dynamics="unicycle"``, ``"initial_headings"`` (radians) may be ``(N,)``
+                or ``(B, N)`` likewise. Unknown keys (those neither ``initial_positions`` nor
+                in the scenario's ``reset_options``) are ignored with a warning naming the
+                known ones.
         """
         if seed is not None:
             self.seed(seed)
@@ -360,8 +373,9 @@ class BatchedSwarmEnv:
         if self._state is None:
             self._state, self._obs, self._graph = sub, obs, graph
         else:
-            if not self._state.pos.flags.writeable:
-                self._state = self._state.copy()
+            # a new state object: the last step's state (read by its lazy metrics, and by
+            # whoever kept it) stays as it was
+            self._state = self._state.copy()
             self._state.assign(idx, sub)
             self._obs = self._obs.copy()
             self._obs[idx] = obs
@@ -434,7 +448,8 @@ class BatchedSwarmEnv:
             names = [f"agent_{i}" if self.num_swarms == 1 else f"swarm {b} agent_{i}"
                      for b, i in bad]
             raise ValueError(f"actions must be finite; got NaN/inf for {names}")
-        if (act < self._act_low).any() or (act > self._act_high).any():
+        inside = lo >= self._inner_low and hi <= self._inner_high
+        if not inside and ((act < self._act_low).any() or (act > self._act_high).any()):
             if self.out_of_bounds == "error":
                 raise ValueError("actions must lie inside the action space (motion part in "
                                  f"[-1, 1]; out_of_bounds='error'); got range "

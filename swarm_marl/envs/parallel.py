@@ -39,10 +39,11 @@ class SwarmParallelEnv(EngineView, ParallelEnv):
             ``"dict"`` (``{"self", "neighbors", "mask"}`` for GNN/attention policies).
         out_of_bounds: what to do with finite actions outside ``[-1, 1]``: ``"clip"`` (clip and
             warn once) or ``"error"``. NaN/inf actions always raise.
-        agent_infos: ``True`` (default): every agent's info holds ``reward_terms`` (its own
-            unweighted terms), ``metrics`` (the swarm's metrics: one dict, shared by all
-            agents' infos), ``saturated`` and ``saturation_rate``; ``False``: empty infos, the
-            same numbers as arrays in :attr:`reward_terms` and :attr:`metrics`.
+        agent_infos: ``False`` (default, lean): infos are empty dicts and the step's numbers
+            are arrays on the env, :attr:`reward_terms` ``{term: (n,)}`` and :attr:`metrics`
+            (computed only when read); ``True``: every agent's info also holds
+            ``reward_terms`` (its own unweighted terms), ``metrics`` (the swarm's metrics: one
+            dict, shared by all agents' infos), ``saturated`` and ``saturation_rate``.
         **params: scenario parameters (validated; see the scenario's docstring).
 
     Attributes:
@@ -53,7 +54,7 @@ class SwarmParallelEnv(EngineView, ParallelEnv):
                 "is_parallelizable": True, "render_fps": 20}
 
     def __init__(self, scenario: str | Scenario = "aggregation", render_mode: str | None = None,
-                 obs_mode: str = "flat", out_of_bounds: str = "clip", agent_infos: bool = True,
+                 obs_mode: str = "flat", out_of_bounds: str = "clip", agent_infos: bool = False,
                  **params: Any) -> None:
         self.engine = BatchedSwarmEnv(scenario, num_swarms=1, out_of_bounds=out_of_bounds,
                                       autoreset=False, **params)

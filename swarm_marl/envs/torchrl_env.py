@@ -23,7 +23,8 @@ key                                             shape            meaning
 ``"done"``, ``"terminated"``, ``"truncated"``   ``[B, 1]``       per swarm (truncated: at
                                                                  ``max_cycles``)
 ``("agents", "info", <term>)``                  ``[B, N, 1]``    each unweighted reward term
-``("info", <metric>)``                          ``[B, 1]``       the swarm metrics (radius,
+``("info", <metric>)``                          ``[B, 1]``       with ``swarm_metrics=True``:
+                                                                 the swarm metrics (radius,
                                                                  min distance, components, …)
 ``("agents", "pos")``, ``("agents", "vel")``    ``[B, N, d]``    robot positions and velocities
                                                                  (float32), for building a
@@ -81,7 +82,8 @@ def _new_td(items: dict, batch_size: torch.Size, device) -> TensorDict:
 
 
 def torchrl_env(scenario: str | Scenario = "aggregation", num_swarms: int = 1,
-                device: Any = "cpu", seed: int | None = None, **config: Any) -> "SwarmTorchRLEnv":
+                device: Any = "cpu", seed: int | None = None, swarm_metrics: bool = False,
+                **config: Any) -> "SwarmTorchRLEnv":
     """The scenario as a batched TorchRL ``EnvBase`` (``batch_size=[num_swarms]``).
 
     Args:
@@ -90,6 +92,9 @@ def torchrl_env(scenario: str | Scenario = "aggregation", num_swarms: int = 1,
         device: where the output tensors live (``"cpu"`` or a CUDA device; the state stays on
             the CPU).
         seed: root seed (``None``: fresh entropy); ``env.set_seed`` re-seeds later.
+        swarm_metrics: also output the swarm metrics under ``("info", <metric>)`` every step
+            (off by default: a step then computes none of them; ``env.engine.last.metrics``
+            has them on request).
         **config: scenario parameters (``n_agents``, ``max_cycles``, ``reward_weights``, …) and
             ``out_of_bounds`` (``"clip"``, the default, or ``"error"``).
 
@@ -98,14 +103,18 @@ def torchrl_env(scenario: str | Scenario = "aggregation", num_swarms: int = 1,
         env = swarm_marl.torchrl_env("aggregation", num_swarms=64, n_agents=10, seed=0)
         td = env.rollout(100)            # td["next", "agents", "reward"]: [64, 100, 10, 1]
     """
-    return SwarmTorchRLEnv(scenario, num_swarms=num_swarms, device=device, seed=seed, **config)
+    return SwarmTorchRLEnv(scenario, num_swarms=num_swarms, device=device, seed=seed,
+                           swarm_metrics=swarm_metrics, **config)
 
 
 class SwarmTorchRLEnv(EngineView, EnvBase):
     """B swarms of one scenario as a TorchRL ``EnvBase`` (see the module docstring)."""
 
     def __init__(self, scenario: str | Scenario = "aggregation", num_swarms: int = 1,
-                 device: Any = "cpu", seed: int | None = None, **config: Any) -> None:
+                 device: Any = "cpu", seed: int | None = None, swarm_metrics: bool = False,
+                 **config: Any) -> None:
+        if not isinstance(swarm_metrics, (bool, np.bool_)):
+            raise ValueError(f"swarm_metrics must be a bool, got {swarm_metrics!r}")
         engine = BatchedSwarmEnv(scenario, num_swarms=num_swarms, seed=seed, autoreset=False,
                                  **config)
         super().__init__(device=device, batch_size=torch.Size([engine.num_swarms]))
@@ -116,7 +125,8 @@ class SwarmTorchRLEnv(EngineView, EnvBase):
         self.agent_names = [f"agent_{i}" for i in range(n)]
         self.group_map = {GROUP: list(self.agent_names)}
         self._cpu = self.device is None or torch.device(self.device).type == "cpu"
-        self._metric_names = self._probe_metric_names()
+        names = self._probe_metric_names()
+        self._metric_names = names if swarm_metrics else []
         self._make_specs()
 
     # -- specs --------------------------------------------------------------------------
@@ -148,8 +158,8 @@ class SwarmTorchRLEnv(EngineView, EnvBase):
         }, shape=(b, n), device=dev)
         metrics = Composite({k: Unbounded((b, 1), device=dev) for k in self._metric_names},
                             shape=(b,), device=dev)
-        self.observation_spec = Composite({GROUP: group_obs, "info": metrics}, shape=(b,),
-                                          device=dev)
+        root = {GROUP: group_obs, **({"info": metrics} if self._metric_names else {})}
+        self.observation_spec = Composite(root, shape=(b,), device=dev)
         self.action_spec = Composite({GROUP: Composite({
             "action": Bounded(a_low, a_high, (b, n, e.action_size), device=dev,
                               dtype=torch.float32)}, shape=(b, n), device=dev)}, shape=(b,),
@@ -202,7 +212,7 @@ class SwarmTorchRLEnv(EngineView, EnvBase):
             group["info"] = {k: np.zeros((e.num_swarms, self.n_agents, 1), np.float32)
                              for k in self._term_names}
         out = {GROUP: group, "done": zeros_b, "terminated": zeros_b.copy(),
-               "truncated": zeros_b.copy(), "info": self._metrics_entries(e.last)}
+               "truncated": zeros_b.copy(), **self._metrics_entries(e.last)}
         return self._td(out)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -221,7 +231,7 @@ class SwarmTorchRLEnv(EngineView, EnvBase):
                  "info": self._terms_td(out)}
         group.update(self._state_entries())
         td = {GROUP: group, "done": out.done[:, None], "terminated": terminated[:, None],
-              "truncated": truncated[:, None], "info": self._metrics_entries(out)}
+              "truncated": truncated[:, None], **self._metrics_entries(out)}
         return self._td(td)
 
     # -- helpers --------------------------------------------------------------------------
@@ -235,11 +245,16 @@ class SwarmTorchRLEnv(EngineView, EnvBase):
     def _terms_td(self, out) -> dict[str, np.ndarray]:
         return {k: out.terms[k][..., None].astype(np.float32) for k in self._term_names}
 
-    def _metrics_entries(self, out) -> dict[str, np.ndarray]:
+    def _metrics_entries(self, out) -> dict[str, dict[str, np.ndarray]]:
+        """``{"info": {metric: (B, 1)}}`` with ``swarm_metrics=True``, else nothing (no metric
+        is computed)."""
+        if not self._metric_names:
+            return {}
         b = self.engine.num_swarms
         if out is None:
-            return {k: np.zeros((b, 1), np.float32) for k in self._metric_names}
-        return {k: np.asarray(out.metrics[k], np.float32).reshape(b, 1) for k in self._metric_names}
+            return {"info": {k: np.zeros((b, 1), np.float32) for k in self._metric_names}}
+        return {"info": {k: np.asarray(out.metrics[k], np.float32).reshape(b, 1)
+                         for k in self._metric_names}}
 
     def _out(self, x: np.ndarray) -> torch.Tensor:
         t = torch.from_numpy(np.ascontiguousarray(x))

@@ -46,10 +46,11 @@ Per robot, ``Σ_term reward_weights[term] · term`` with (defaults in brackets):
   graph with C connected components (shared by the team).
 * ``effort`` [0.05]: ``-||v||² / k²``.
 
-Each term's value per agent is in ``infos[agent]["reward_terms"]``; swarm metrics
+Each term's value per agent is in ``env.reward_terms`` (and, with ``agent_infos=True``, in
+``infos[agent]["reward_terms"]``); swarm metrics
 (``radius_max``, ``radius_rms``, ``min_distance``, ``collisions``, ``components``,
 ``saturation_fraction``, ``alive``; ``lambda2`` with ``compute_lambda2=True``, else on request
-through ``env.lambda2()``) are in ``infos[agent]["metrics"]`` (``min_distance`` is -1
+through ``env.lambda2()``) are in ``env.metrics`` (or ``infos[agent]["metrics"]``; ``min_distance`` is -1
 when fewer than two robots are alive; nothing is ever NaN or inf).
 
 Starting state

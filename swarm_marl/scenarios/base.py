@@ -75,6 +75,7 @@ __all__ = [
     "ObsFields",
     "ObservationLayout",
     "Scenario",
+    "LazyMetrics",
     "ScenarioParams",
     "StepResult",
     "SwarmState",
@@ -408,6 +409,42 @@ class ObsFields(dict):
     flat: np.ndarray | None = None
 
 
+class LazyMetrics(Mapping):
+    """Swarm metrics ``{name: (B,)}`` computed on first read, then kept.
+
+    A step hands out its metrics this way, so a route that never reads them (an SB3 or TorchRL
+    training loop with lean infos) pays nothing for them. It is a read-only ``Mapping``;
+    pickling or ``dict(...)`` computes it.
+    """
+
+    __slots__ = ("_compute", "_values")
+
+    def __init__(self, compute) -> None:
+        self._compute = compute
+        self._values: dict[str, np.ndarray] | None = None
+
+    def _get(self) -> dict[str, np.ndarray]:
+        if self._values is None:
+            self._values = self._compute()
+            self._compute = None
+        return self._values
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self._get()[key]
+
+    def __iter__(self):
+        return iter(self._get())
+
+    def __len__(self) -> int:
+        return len(self._get())
+
+    def __reduce__(self):
+        return (dict, (self._get(),))
+
+    def __repr__(self) -> str:
+        return f"LazyMetrics({self._get()!r})"
+
+
 @dataclass
 class StepResult:
     """Outputs of one batched step (arrays with leading axes ``(B, N)`` or ``(B,)``)."""
@@ -417,7 +454,7 @@ class StepResult:
     reward: np.ndarray
     terms: dict[str, np.ndarray]
     terminated: np.ndarray
-    metrics: dict[str, np.ndarray]
+    metrics: Mapping[str, np.ndarray]  # a LazyMetrics: computed when first read
     saturated: np.ndarray
     graph: LocalGraph
 
@@ -775,9 +812,14 @@ class Scenario:
         new = self.faults.after_dynamics(state, new, vel)
         graph = self.perceive(new)
         terms = self.reward_terms(new, graph, vel)
-        metrics = self.metrics(new, graph)
-        metrics["saturation_fraction"] = saturated.sum(axis=-1) / np.maximum(new.alive.sum(axis=-1), 1)
+
+        def metrics():
+            out = self.metrics(new, graph)
+            out["saturation_fraction"] = (saturated.sum(axis=-1)
+                                          / np.maximum(new.alive.sum(axis=-1), 1))
+            return out
+
         return StepResult(state=new, obs=self.observe(new, graph, rng),
                           reward=self.weighted_reward(terms), terms=terms,
-                          terminated=self.terminations(new, graph), metrics=metrics,
-                          saturated=saturated, graph=graph)
+                          terminated=self.terminations(new, graph),
+                          metrics=LazyMetrics(metrics), saturated=saturated, graph=graph)

@@ -89,7 +89,7 @@ Per robot, ``Σ_term reward_weights[term] · term`` with (defaults in brackets):
 * ``progress`` [1.0]: the decrease of the robot's own distance to the goal centre over the
   step, divided by ``max_speed·dt`` (in [-1, 1] for the ``norm`` and ``smooth`` models).
 
-Swarm metrics (``infos[agent]["metrics"]``) add to the common ones: ``min_clearance`` (min
+Swarm metrics (``env.metrics``) add to the common ones: ``min_clearance`` (min
 signed distance over alive robots, capped at D, which is also its value with no obstacle),
 ``contacts`` (robots with signed distance <= 0), ``goal_reached`` (fraction of alive robots in
 the goal region), ``goal_distance`` (barycenter to goal centre) and ``time_to_goal`` (steps
