@@ -196,6 +196,18 @@ def test_initial_headings_option_and_random_headings():
         env.reset(options={"initial_headings": [0.0, np.nan, 0.0, 0.0]})
 
 
+def test_engine_headings_are_a_copy_and_none_for_the_single_integrator():
+    env = BatchedSwarmEnv("aggregation", num_swarms=2, n_agents=3, seed=0, **UNI)
+    env.reset()
+    h = env.headings
+    np.testing.assert_array_equal(h, env.state.heading)
+    h[:] = 0.0
+    assert np.abs(env.state.heading).max() > 0  # a copy
+    si = BatchedSwarmEnv("aggregation", n_agents=3, seed=0)
+    si.reset()
+    assert si.headings is None
+
+
 def test_every_view_exposes_the_headings():
     theta = [0.5, -1.0, 2.0]
     par = swarm_marl.parallel_env("aggregation", n_agents=3, **UNI)
