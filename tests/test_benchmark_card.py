@@ -1,0 +1,203 @@
+"""The benchmark card (train.benchmark) end to end on its --quick budget.
+
+One quick card (4 scenarios × MAPPO/IPPO/MASAC × MLP/GNN + SB3 PPO, 2 seeds, 4 robots) is run
+once per module (about a minute on 2 cores); the tests read its outputs, rerun it, and check
+that a trained policy is evaluated on the same seeded starts as the analytic laws.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("benchmarl")
+pytest.importorskip("torch_geometric")
+
+from train import benchmark as bm  # noqa: E402
+
+SCENARIOS = list(bm.SCENARIOS)
+BENCHMARL = [(a, m) for a in ("mappo", "ippo", "masac") for m in bm.MODELS]
+CELLS = BENCHMARL + [("sb3_ppo", "mlp")]
+SEEDS = bm._seeds(bm.QUICK["seeds"])
+
+
+@pytest.fixture(scope="module")
+def card(tmp_path_factory):
+    out = tmp_path_factory.mktemp("card")
+    result = bm.main(["--quick", "--out", str(out), "--quiet"])
+    return out, result
+
+
+def _runs(out: Path) -> dict[tuple, dict]:
+    data = json.loads((out / "card.json").read_text())
+    return {(r["scenario"], r["algorithm"], r["model"], r["seed"]): r for r in data["runs"]}
+
+
+def test_outputs_cover_every_cell(card):
+    out, result = card
+    assert result["counts"] == {"trained": len(SCENARIOS) * len(CELLS) * len(SEEDS),
+                                "evaluated": 0, "skipped": 0, "failed": 0}
+    md = (out / "card.md").read_text()
+    data = json.loads((out / "card.json").read_text())
+    runs = _runs(out)
+    for sc in SCENARIOS:
+        section = md.split(f"### {sc}\n", 1)[1].split("### ", 1)[0]
+        for algo, model in CELLS:
+            assert f"| {algo}/{model} |" in section, (sc, algo, model)
+            for seed in SEEDS:
+                assert (sc, algo, model, seed) in runs
+        assert "| random |" in section
+        labels = {rec["policy"] for rec in data["scenarios"][sc]["summary"]}
+        assert {f"{a}/{m}" for a, m in CELLS} | {"random"} <= labels
+        assert data["scenarios"][sc]["best_law"] in data["scenarios"][sc]["laws"]
+        for kind in ("curves", "trajectories", "scale"):
+            png = out / "plots" / f"{sc}_{kind}.png"
+            assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
+    assert (out / "plots" / "aggregate_score.png").stat().st_size > 1000
+    assert set(data["aggregate"]["scores"]) == {f"{a}/{m}" for a, m in CELLS}
+    assert "## Budget" in md and "## Aggregate score" in md and "## Scale generalization" in md
+    # marl-eval: one file per BenchMARL run, and all of them merged
+    merged = json.loads((out / "marl_eval" / "all.json").read_text())["swarm_marl"]
+    for sc in SCENARIOS:
+        for algo, model in BENCHMARL:
+            for seed in SEEDS:
+                one = json.loads((out / "marl_eval" / f"{sc}__{algo}_{model}__{seed}.json").read_text())
+                run = one["swarm_marl"][sc][f"{algo}_{model}"][f"seed_{seed}"]
+                assert any(k.startswith("step_") for k in run)
+                assert f"seed_{seed}" in merged[sc][f"{algo}_{model}"]
+
+
+def test_every_algorithm_trains_on_every_scenario(card):
+    out, _ = card
+    runs = _runs(out)
+    n = bm.QUICK["n_agents"]
+    for sc in SCENARIOS:
+        for algo, model in CELLS:
+            for seed in SEEDS:
+                r = runs[(sc, algo, model, seed)]
+                assert r["frames"] >= bm.QUICK["frames"] and r["train_s"] > 0
+                assert r["curve"]["frames"] and all(map(math.isfinite, r["curve"]["return"]))
+                episodes = r["episodes"][str(n)]
+                assert len(episodes) == bm.QUICK["eval_episodes"]
+                for ep in episodes:
+                    assert all(math.isfinite(v) for k, v in ep.items() if k != "policy"), ep
+                assert (out / "runs" / f"{sc}__{algo}_{model}__{seed}" / "result.json").exists()
+
+
+def test_trained_policies_play_the_analytic_laws_seeded_starts(card):
+    out, _ = card
+    data = json.loads((out / "card.json").read_text())
+    runs = _runs(out)
+    n = str(bm.QUICK["n_agents"])
+    for sc in SCENARIOS:
+        analytic = data["analytic"][sc]["policies"]
+        starts = analytic["random"]["starts"][n]
+        assert len(starts) == bm.QUICK["eval_episodes"]
+        assert len(set(starts.values())) == len(starts)  # seeds give different starts
+        for law, ev in analytic.items():
+            assert ev["starts"][n] == starts, (sc, law)
+        for (s, _, _, _), r in runs.items():
+            if s == sc:
+                assert r["starts"][n] == starts, (sc, r["label"])
+                # at every other n too, where the policy can act
+                for m, digests in r["starts"].items():
+                    assert digests == analytic["random"]["starts"][m], (sc, r["label"], m)
+
+
+def test_rerun_skips_finished_runs(card):
+    out, _ = card
+    stamps = {p: p.stat().st_mtime_ns for p in (out / "runs").glob("*/result.json")}
+    again = bm.main(["--quick", "--out", str(out), "--quiet"])
+    assert again["counts"] == {"trained": 0, "evaluated": 0, "failed": 0,
+                               "skipped": len(stamps) - len(SCENARIOS)}
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    assert (out / "card.md").exists()
+
+
+def test_new_evaluation_settings_reuse_the_weights(card, tmp_path):
+    out, _ = card
+    copy = tmp_path / "card"
+    shutil.copytree(out, copy)
+    res = bm.main(["--quick", "--out", str(copy), "--quiet", "--scenarios", "aggregation",
+                   "--algorithms", "mappo,sb3_ppo", "--models", "gnn,mlp", "--eval-episodes", "3"])
+    assert res["counts"] == {"trained": 0, "evaluated": 6, "skipped": 0, "failed": 0}
+    r = _runs(copy)[("aggregation", "mappo", "gnn", 0)]
+    assert len(r["episodes"][str(bm.QUICK["n_agents"])]) == 3
+
+
+def test_policy_wrapper_acts_as_the_benchmarl_policy(tmp_path):
+    """The PettingZoo-side wrapper gives the actions BenchMARL's own policy gives on the TorchRL
+    env's observation of the same seeded start (MLP and GNN)."""
+    import torch
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    import swarm_marl
+
+    args = bm._resolve(bm.Args(quick=True))
+    kw = bm._train_kwargs(args, "obstacles")
+    for model in bm.MODELS:
+        with bm._silent():
+            exp = bm._experiment("mappo", model, "obstacles", kw, 0, args, tmp_path, args.frames)
+            exp.run()
+        policy = bm.BenchmarlPolicy("mappo/" + model, "mappo", model, "obstacles", kw,
+                                    exp.policy.state_dict(), args)
+        td = swarm_marl.torchrl_env("obstacles", num_swarms=1, seed=1000, **kw).reset()
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            want = exp.policy(td.clone())["agents", "action"][0].numpy()
+        env = swarm_marl.parallel_env("obstacles", **kw)
+        obs, _ = env.reset(seed=1000)
+        np.testing.assert_array_equal(np.stack([obs[a] for a in env.possible_agents]),
+                                      td["agents", "observation"][0].numpy())
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            act = policy.build(env, 1000)(obs)
+        np.testing.assert_allclose(np.stack([act[a] for a in env.possible_agents]), want,
+                                   rtol=0, atol=1e-6)
+        # and at twice the robots (same layout): one action per robot, in bounds
+        env2 = swarm_marl.parallel_env("obstacles", **{**kw, "n_agents": 2 * kw["n_agents"]})
+        obs2, _ = env2.reset(seed=1000)
+        act2 = policy.build(env2, 1000)(obs2)
+        assert len(act2) == 2 * kw["n_agents"]
+        assert all(np.all(np.abs(a) <= 1.0) for a in act2.values())
+
+
+def test_scale_reason_names_the_fields_that_depend_on_n():
+    base = {"n_agents": 10, "max_cycles": 20, "max_neighbors": 9}
+    for sc in ("aggregation", "obstacles", "path_following"):
+        assert bm.scale_reason(sc, base, 30) is None
+    why = bm.scale_reason("rendezvous", base, 30)
+    assert "robot_id" in why and "messages" in why and "action" in why
+    assert bm.scale_reason("rendezvous", base, 10) is None
+
+
+def test_quick_keeps_explicit_options():
+    args = bm._resolve(bm.parse_args(bm.Args, ["--quick", "--frames", "300", "--seeds", "1"]))
+    assert (args.frames, args.seeds, args.n_agents) == (300, "1", bm.QUICK["n_agents"])
+    with pytest.raises(ValueError, match="--algorithms"):
+        bm._resolve(bm.Args(algorithms="mappo,qmix"))
+
+
+def test_a_failed_run_is_reported_and_not_retried(tmp_path, monkeypatch):
+    calls = []
+
+    def diverge(job, args, run_dir):
+        calls.append(job["name"])
+        raise ValueError("actions must be finite; got NaN/inf")
+
+    monkeypatch.setattr(bm, "_train_benchmarl", diverge)
+    argv = ["--quick", "--out", str(tmp_path), "--quiet", "--scenarios", "aggregation",
+            "--algorithms", "mappo,sb3_ppo", "--models", "mlp", "--seeds", "1"]
+    res = bm.main(argv)
+    assert res["counts"] == {"trained": 1, "evaluated": 0, "skipped": 0, "failed": 1}
+    md = (tmp_path / "card.md").read_text()
+    assert "1 runs failed" in md and "aggregation mappo/mlp seed 0: ValueError" in md
+    assert "| sb3_ppo/mlp |" in md and "| mappo/mlp |" not in md
+    again = bm.main(argv)
+    assert again["counts"] == {"trained": 0, "evaluated": 0, "skipped": 2, "failed": 0}
+    assert calls == ["aggregation__mappo_mlp__0"]
