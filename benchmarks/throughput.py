@@ -52,7 +52,11 @@ ROLLOUT_T = 50
 
 
 def bench(step, agents_per_call: int, quick: bool, memory: bool = True) -> dict:
-    """Time ``step(k)``; return median/min/max agent-steps/s and the timed section's peak memory."""
+    """Time ``step(k)``; return median/min/max agent-steps/s and the timed section's peak memory.
+
+    A call slower than a repeat's budget (e.g. a whole rollout of a slow peer) is timed once
+    per repeat, after one warm-up call.
+    """
     rep_s = 0.2 if quick else 0.6
     repeats = 3 if quick else 5
     step(0)
@@ -61,8 +65,12 @@ def bench(step, agents_per_call: int, quick: bool, memory: bool = True) -> dict:
     while w < 2 or time.perf_counter() - t0 < rep_s:
         step(w + 1)
         w += 1
+        if time.perf_counter() - t0 > 2 * rep_s:
+            break
     est = (time.perf_counter() - t0) / w
-    spr = max(2, int(math.ceil(rep_s / est)))
+    spr = 1 if est > rep_s else max(2, int(math.ceil(rep_s / est)))
+    if est > 5.0:
+        repeats = 3
     rates = []
     k = 0
     for _ in range(repeats):

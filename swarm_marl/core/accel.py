@@ -42,8 +42,15 @@ CELL_LIST_MIN_N = 512
 PARALLEL_MIN_PAIRS = 1 << 16
 
 try:  # the optional compiled backend
-    import numba  # noqa: F401  (availability check)
+    import numba
     from numba import njit, prange
+
+    # numba's default threading layer is OpenMP; beside torch, which ships its own OpenMP
+    # runtime, two spinning thread pools would fight for the cores after every parallel kernel
+    # (the TorchRL route interleaves both). The work-queue layer sleeps between jobs.
+    # NUMBA_THREADING_LAYER set by the user wins.
+    if "NUMBA_THREADING_LAYER" not in os.environ:
+        numba.config.THREADING_LAYER = "workqueue"
 
     AVAILABLE = True
 except ImportError:  # pragma: no cover - exercised when the extra is missing
