@@ -11,6 +11,7 @@ frames/s of the whole loop (collection + training) and of the collection alone.
 Usage::
 
     python -m benchmarks.benchmarl_fps [--iterations 4] [--frames 2000] [--envs 40] [--n-agents 10]
+        [--minibatch-iters 45] [--minibatch-size 400]
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ import sys
 import tempfile
 
 
-def run(task, frames: int, iterations: int, envs: int, seed: int = 0) -> dict:
+def run(task, frames: int, iterations: int, envs: int, seed: int = 0,
+        minibatch_iters: int | None = None, minibatch_size: int | None = None) -> dict:
     """Run the MAPPO loop; return the per-iteration timers BenchMARL logged."""
     import torch
     from benchmarl.algorithms import MappoConfig
@@ -35,6 +37,10 @@ def run(task, frames: int, iterations: int, envs: int, seed: int = 0) -> dict:
     cfg.max_n_frames = frames * iterations
     cfg.on_policy_collected_frames_per_batch = frames
     cfg.on_policy_n_envs_per_worker = envs
+    if minibatch_iters is not None:
+        cfg.on_policy_n_minibatch_iters = minibatch_iters
+    if minibatch_size is not None:
+        cfg.on_policy_minibatch_size = minibatch_size
     cfg.checkpoint_at_end, cfg.checkpoint_interval = False, 0
     cfg.save_folder = tempfile.mkdtemp(prefix="benchmarl_fps_")
     exp = Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
@@ -65,6 +71,10 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--frames", type=int, default=2000, help="frames per iteration")
     ap.add_argument("--envs", type=int, default=40, help="vectorized envs per side")
     ap.add_argument("--n-agents", type=int, default=10)
+    ap.add_argument("--minibatch-iters", type=int, default=None,
+                    help="MAPPO passes over each batch (default: BenchMARL's, 45)")
+    ap.add_argument("--minibatch-size", type=int, default=None,
+                    help="MAPPO minibatch size in frames (default: BenchMARL's, 400)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
 
@@ -73,14 +83,18 @@ def main(argv: list[str] | None = None) -> dict:
     from swarm_marl.envs.benchmarl_tasks import SwarmTask
 
     n = args.n_agents
+    mb = {"minibatch_iters": args.minibatch_iters, "minibatch_size": args.minibatch_size}
     ours = run(SwarmTask.AGGREGATION.get_task({"n_agents": n, "max_cycles": 100}),
-               args.frames, args.iterations, args.envs)
+               args.frames, args.iterations, args.envs, **mb)
     print(f"  swarm_marl aggregation: {ours}", file=sys.stderr)
     vmas_cfg = dict(VmasTask.FLOCKING.get_from_yaml().config, n_agents=n, max_steps=100)
-    peer = run(VmasTask.FLOCKING.get_task(vmas_cfg), args.frames, args.iterations, args.envs)
+    peer = run(VmasTask.FLOCKING.get_task(vmas_cfg), args.frames, args.iterations, args.envs,
+               **mb)
     print(f"  vmas flocking: {peer}", file=sys.stderr)
     print(f"BenchMARL MAPPO (MLP), {args.iterations} iterations x {args.frames} frames, "
-          f"{args.envs} envs, n = {n}, CPU ({os.cpu_count()} cores); first iteration excluded")
+          f"{args.envs} envs, n = {n}, minibatch passes x size = "
+          f"{args.minibatch_iters or 'default'} x {args.minibatch_size or 'default'}, CPU "
+          f"({os.cpu_count()} cores); first iteration excluded")
     print("| task | loop frames/s | collection frames/s | collection s | training s |")
     print("|---|---:|---:|---:|---:|")
     for name, r in (("swarm_marl aggregation (torchrl_env)", ours), ("VMAS flocking", peer)):
