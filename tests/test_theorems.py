@@ -431,8 +431,8 @@ def test_reproduce_thesis_quick(tmp_path):
     assert all(r["holds"] for r in rows), [r for r in rows if not r["holds"]]
     theorems = " ".join(r["theorem"] for r in rows)
     for key in ("Lemma 3.2.1", "Thm 3.2.2", "Thm 3.2.3", "Thm 3.3.1", "Thm 3.3.4", "Thm 3.3.5",
-                "Remark 3.3.2", "Thm 4.1.1", "Thm 4.1.2", "§3.2 finite time", "§5.3", "§6",
-                "§4"):
+                "Remark 3.3.2", "Thm 4.1.1", "Thm 4.1.2", "§3.3.3 finite time", "§4.1.3", "§4.2",
+                "§3.4 path following"):
         assert key in theorems, key
     table = (out / "thesis_table.md").read_text()
     assert "| NO |" not in table and table.count("| yes |") == len(rows)

@@ -289,7 +289,7 @@ def study_local(ctx: _Ctx) -> None:
         rho = bounds.finite_time_radius(inter.beta, tr.delta_max.max(axis=0), 10, lam)
         tstar = bounds.finite_time_entry(tr.e_norm[0], rho, lam, theta)
         entry = tr.entry_step((1 + theta) * rho) * dt
-        ctx.add(st, f"§3.2 finite time, {label}", "entry time into (1+θ)ρ [s]", entry, "<=",
+        ctx.add(st, f"§3.3.3 finite time, {label}", "entry time into (1+θ)ρ [s]", entry, "<=",
                 tstar, "[R]", f"||e(0)|| = {tr.e_norm[0].min():.3g}.., (1+θ)ρ = "
                 f"{((1 + theta) * np.atleast_1d(rho)).max():.3g}")
         ft[label] = (tr, (1 + theta) * np.atleast_1d(rho), np.atleast_1d(tstar))
@@ -317,7 +317,7 @@ def study_local(ctx: _Ctx) -> None:
         ax.plot(tr.t, tr.e_norm[:, 0], label="||e(t)||")
         ax.axhline(rad[0], color="k", ls="--", label="(1+θ)ρ")
         ax.axvline(tstar[0], color="r", ls=":", label="t*")
-        _dress(ax, f"§3.2 finite time: {label}", legend=7, fontsize=9)
+        _dress(ax, f"§3.3.3 finite time: {label}", legend=7, fontsize=9)
     axes[2].plot(gp.t, gp.radius_max[:, 0], label="max_i ||e_i||")
     axes[2].axhline(eps, color="k", ls="--", label="ε = β/a")
     axes[2].axvline(np.atleast_1d(tbar)[0], color="r", ls=":", label="t̄ (3.2.3)")
@@ -345,11 +345,11 @@ def study_usv(ctx: _Ctx) -> None:
     pf = ctx.connected(pf, st, "S5")
     for key, tol, sym in [("y1", 0.05, "|y_1(T)| [m]"), ("s1", 0.05, "|s_1(T)| [m]"),
                           ("psi_tilde", 1e-2, "|ψ̃(T)| [rad]")]:
-        ctx.add(st, "§4 path following (S5)", sym, np.abs(pf.extras[key][-1]), "<", tol, "[L]")
+        ctx.add(st, "§3.4 path following (S5)", sym, np.abs(pf.extras[key][-1]), "<", tol, "[L]")
     u_g = gains.speed * np.stack([np.cos(pf.extras["psi_hat"][:-1]),
                                   np.sin(pf.extras["psi_hat"][:-1])], axis=-1)
     drift = np.abs(np.diff(pf.barycenter, axis=0) / dt - u_g).max(axis=(0, 2))
-    ctx.add(st, "§4.2: dx̄/dt = u_g", "max_k |Δx̄/dt - u_g|", drift, "<", 1e-9, "[T]")
+    ctx.add(st, "§3.4.2: dx̄/dt = u_g", "max_k |Δx̄/dt - u_g|", drift, "<", 1e-9, "[T]")
     q = _final_graph(pf)
     ctx.add(st, "Thm 3.3.4 (cohesion, u_g cancels)", "||e(T)||", pf.e_norm[-1], "<=",
             bounds.local_bound_linear(iu.beta, iu.a, q.delta_max, 5, q.lambda2), "[T]")
@@ -363,9 +363,9 @@ def study_usv(ctx: _Ctx) -> None:
                                  psi0=np.full(b, math.pi / 2), obstacles=obst,
                                  obstacle_range=15.0, obstacle_gain=20.0)
     po = ctx.connected(po, st, "S5 + obstacle")
-    ctx.add(st, "§5.4 obstacle (virtual robot, smooth)", "min_k clearance [m]", po.clearance.min(0),
+    ctx.add(st, "§4.1.4 obstacle (virtual robot, smooth)", "min_k clearance [m]", po.clearance.min(0),
             ">", 0.0, "[R]", "b_o = 20, r_o = 15 m, disc R = 5 m, 2 m off the path [U]")
-    ctx.add(st, "§4 after the obstacle", "|y_1(T)| [m]", np.abs(po.extras["y1"][-1]), "<", 0.05,
+    ctx.add(st, "§3.4 after the obstacle", "|y_1(T)| [m]", np.abs(po.extras["y1"][-1]), "<", 0.05,
             "[L]")
     # figures
     fig, axes = plt.subplots(1, 2, figsize=(11, 5))
@@ -416,7 +416,7 @@ def study_saturated(ctx: _Ctx) -> None:
     s3 = simulate(partial(laws.saturated_aggregation, interaction=ie, radius=r, k=k), pos0, dt,
                   steps, interaction=ie, radius=r)
     s3 = ctx.connected(s3, st, "S3")
-    ctx.add(st, "§5.2: P1 lost under saturation", "barycenter drift", s3.barycenter_drift, ">",
+    ctx.add(st, "§4.1.1: P1 lost under saturation", "barycenter drift", s3.barycenter_drift, ">",
             1e-3, "[T]")
     ctx.add(st, "Eq. (4.1.1): ||ẋ_i|| < k", "max_{i,k} ||ẋ_i||", s3.speed_max.max(0), "<", k, "[T]")
     q = _final_graph(s3)
@@ -440,14 +440,14 @@ def study_saturated(ctx: _Ctx) -> None:
     pos0 = rng.uniform(-2.0, 2.0, (b, 10, 2))
     ftr = simulate(partial(laws.saturated_aggregation, interaction=ism, radius=30.0, k=1.0), pos0,
                    2e-3, 3000, interaction=ism, radius=30.0)
-    ftr = ctx.connected(ftr, st, "§5.3 run")
+    ftr = ctx.connected(ftr, st, "§4.1.3 run")
     uu = interaction_forces(ism, ftr.pos, pairwise_distances(ftr.pos), ftr.adjacency)
     mu_t = bounds.symmetric_part_mu(bounds.attraction_laplacian(ism, ftr.pos, ftr.adjacency, uu,
                                                                 1.0))
     lam = mu_t.min(axis=0)
     rho = bounds.saturated_finite_time_radius(ism.beta, 10, 1.0, lam, ftr.delta_max.max(0))
     tstar = bounds.finite_time_entry(ftr.e_norm[0], rho, lam, 0.5)
-    ctx.add(st, "§5.3 finite time (μ(t) surrogate)", "entry time into (1+θ)ρ [s]",
+    ctx.add(st, "§4.1.3 finite time (μ(t) surrogate)", "entry time into (1+θ)ρ [s]",
             ftr.entry_step(1.5 * np.asarray(rho)) * ftr.dt, "<=", tstar, "[R]",
             f"λ_min = min_t μ(t) = {np.atleast_1d(lam).min():.3g}")
     # S4: disc obstacle, single virtual robot
@@ -460,16 +460,16 @@ def study_saturated(ctx: _Ctx) -> None:
         tr = simulate(law, pos0, dt, steps, interaction=ie, radius=r, obstacles=obst,
                       obstacle_potential=(5.0, 0.6, cutoff))
         runs[cutoff] = tr
-        ctx.add(st, f"§5.4/§6 obstacle, {cutoff} cut-off", "min_k clearance", tr.clearance.min(0),
+        ctx.add(st, f"§4.1.4/§4.2 obstacle, {cutoff} cut-off", "min_k clearance", tr.clearance.min(0),
                 ">", 0.0, "[R]")
-        ctx.add(st, f"§6 saturation, {cutoff} cut-off", "max_{i,k} ||ẋ_i||", tr.speed_max.max(0),
+        ctx.add(st, f"§4.2 saturation, {cutoff} cut-off", "max_{i,k} ||ẋ_i||", tr.speed_max.max(0),
                 "<", k, "[R]")
     sm = runs["smooth"]
     sm = ctx.connected(sm, st, "S4 smooth")
     q = _final_graph(sm)
     uo = laws.obstacle_inputs(sm.pos[-1], obst, 0.6, 5.0, "smooth")
     beta_o = np.sqrt(np.einsum("...k,...k->...", uo, uo)).max(-1)
-    ctx.add(st, "§6 equilibrium bound (smooth)", "||e(T)||", sm.e_norm[-1], "<=",
+    ctx.add(st, "§4.2 equilibrium bound (smooth)", "||e(T)||", sm.e_norm[-1], "<=",
             bounds.virtual_robot_equilibrium_bound(ie.beta, beta_o, ie.a, q.delta_max, 10,
                                                    q.lambda2), "[R]",
             f"residual {sm.residual.max():.1e}; hard cut-off residual "
