@@ -254,3 +254,20 @@ def test_cell_list_equals_all_pairs_on_fragmented_swarms(b, n, d, spacing, dead,
     cell = accel.perceive(pos, alive, 1.0, k, 0.5, cells=True)
     assert_same(cell, accel.perceive(pos, alive, 1.0, k, 0.5, cells=False))
     assert_same(cell, reference(pos, alive, 1.0, k, 0.5))
+
+
+def test_parallel_and_serial_kernels_are_bit_identical(monkeypatch):
+    """The thresholds only pick a kernel: forcing every call parallel changes no value."""
+    rng = np.random.default_rng(5)
+    sc = make_scenario("aggregation", n_agents=12)
+    state, _, _ = sc.reset(rng, 6)
+    act = rng.uniform(-1, 1, (6, 12, 2))
+    serial = sc.step(state, act)
+    monkeypatch.setattr(accel, "PARALLEL_MIN_PAIRS", 0)
+    parallel = sc.step(state, act)
+    np.testing.assert_array_equal(serial.obs.flat, parallel.obs.flat)
+    np.testing.assert_array_equal(serial.reward, parallel.reward)
+    for key in ("nb_idx", "nb_mask", "nb_dist", "degree"):
+        np.testing.assert_array_equal(getattr(serial.graph, key), getattr(parallel.graph, key))
+    for key, value in serial.metrics.items():
+        np.testing.assert_array_equal(value, parallel.metrics[key])

@@ -39,7 +39,9 @@ __all__ = ["AVAILABLE", "BACKENDS", "BACKEND_ENV", "resolve_backend", "perceive"
 CELL_LIST_MIN_N = 512
 
 #: all-pairs batches with at least this many ordered pairs (B·N²) run in parallel over swarms
-PARALLEL_MIN_PAIRS = 1 << 16
+#: (measured on 2 cores with the work-queue layer: below about 10^6 pairs the thread hand-off
+#: costs more than it saves, e.g. a TorchRL rollout at (256, 10) ran 13 % faster serial)
+PARALLEL_MIN_PAIRS = 1 << 20
 
 try:  # the optional compiled backend
     import numba
