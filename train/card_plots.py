@@ -18,6 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
+from swarm_marl.render.frame import draw_trajectories
 from train.common_io import atomic_write
 
 __all__ = ["curves", "aggregate", "trajectories", "scale", "ci95"]
@@ -139,23 +140,7 @@ def trajectories(path: Path, scenario: str, state, trajs: dict[str, np.ndarray])
     fig = _figure((3.0 * cols, 3.1 * rows))
     for i, (label, t) in enumerate(trajs.items()):
         ax = fig.add_subplot(rows, cols, i + 1)
-        overlay = getattr(scenario, "render_overlay", None)
-        if overlay is not None:
-            overlay(ax, state, 0)
-        obstacles = getattr(scenario, "obstacles_for", None)
-        if obstacles is not None:
-            from swarm_marl.render.frame import draw_swarm
-
-            n = t.shape[1]
-            draw_swarm(ax, t[-1], np.zeros_like(t[-1]), np.zeros((n, n), bool),
-                       obstacles=obstacles(state, 0))
-        for j in range(t.shape[1]):
-            ax.plot(t[:, j, 0], t[:, j, 1], lw=0.6)
-        ax.plot(t[0, :, 0], t[0, :, 1], "o", mfc="none", color="0.3", ms=2.5)
-        ax.plot(t[-1, :, 0], t[-1, :, 1], "o", color="tab:blue", ms=2.5)
-        ax.set_aspect("equal")
-        ax.set_title(label, fontsize=8)
-        ax.tick_params(labelsize=6)
+        draw_trajectories(ax, t, scenario, state, title=label, fontsize=8)
     return _save(fig, path)
 
 

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 import swarm_marl
+from swarm_marl.render.frame import draw_trajectories
 from train.common_io import atomic_write, atomic_write_text
 from train.evaluate import PolicySpec, evaluate, markdown_table, summarize
 
@@ -141,25 +142,7 @@ def plot_all(out: Path, curve, runs: dict[str, dict]) -> list[str]:
     fig = Figure(figsize=(3.2 * k, 3.4))
     for i, (label, r) in enumerate(runs.items()):
         ax = fig.add_subplot(1, k, i + 1)
-        overlay = getattr(r["scenario"], "render_overlay", None)
-        if overlay is not None:
-            overlay(ax, r["state"], 0)
-        obstacles = getattr(r["scenario"], "obstacles_for", None)
-        if obstacles is not None:
-            from swarm_marl.render.frame import draw_swarm
-
-            o = obstacles(r["state"], 0)
-            n = r["traj"].shape[1]
-            draw_swarm(ax, r["traj"][-1], np.zeros_like(r["traj"][-1]), np.zeros((n, n), bool),
-                       obstacles=o)
-        t = r["traj"]
-        for j in range(t.shape[1]):
-            ax.plot(t[:, j, 0], t[:, j, 1], lw=0.7)
-        ax.plot(t[0, :, 0], t[0, :, 1], "o", mfc="none", color="0.3", ms=3)
-        ax.plot(t[-1, :, 0], t[-1, :, 1], "o", color="tab:blue", ms=3)
-        ax.set_aspect("equal")
-        ax.set_title(label, fontsize=9)
-        ax.tick_params(labelsize=7)
+        draw_trajectories(ax, r["traj"], r["scenario"], r["state"], title=label, fontsize=9)
     save(fig, "trajectories.png")
     fig = Figure(figsize=(9, 3.2))
     ax1, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)

@@ -6,7 +6,7 @@ import numpy as np
 
 from swarm_marl.render import require_matplotlib
 
-__all__ = ["SwarmRenderer", "draw_swarm"]
+__all__ = ["SwarmRenderer", "draw_swarm", "draw_trajectories"]
 
 
 def draw_swarm(ax, pos, vel, adj, *, max_speed=1.0, obstacles=None, overlay=None, title=None):
@@ -49,6 +49,36 @@ def draw_swarm(ax, pos, vel, adj, *, max_speed=1.0, obstacles=None, overlay=None
               scale=max(max_speed, 1e-9) * 2.0, color="tab:red", width=0.004, zorder=4)
     if title:
         ax.set_title(title, fontsize=9)
+
+
+def draw_trajectories(ax, traj, scenario, state, title=None, fontsize=9):
+    """Draw robot paths ``traj (T + 1, n, d)`` over the scenario's overlay and obstacles.
+
+    Args:
+        ax: matplotlib axes.
+        traj: positions over an episode, ``(T + 1, n, d)``.
+        scenario: the scenario (its ``render_overlay`` and ``obstacles_for``, when it has them).
+        state: the :class:`~swarm_marl.scenarios.SwarmState` (batch of one) the overlay reads.
+        title: optional title.
+        fontsize: title size (ticks are two points smaller).
+    """
+    overlay = getattr(scenario, "render_overlay", None)
+    if overlay is not None:
+        overlay(ax, state, 0)
+    obstacles = getattr(scenario, "obstacles_for", None)
+    if obstacles is not None:
+        n = traj.shape[1]
+        draw_swarm(ax, traj[-1], np.zeros_like(traj[-1]), np.zeros((n, n), bool),
+                   obstacles=obstacles(state, 0))
+    ms = fontsize / 3.0
+    for j in range(traj.shape[1]):
+        ax.plot(traj[:, j, 0], traj[:, j, 1], lw=0.07 * fontsize)
+    ax.plot(traj[0, :, 0], traj[0, :, 1], "o", mfc="none", color="0.3", ms=ms)
+    ax.plot(traj[-1, :, 0], traj[-1, :, 1], "o", color="tab:blue", ms=ms)
+    ax.set_aspect("equal")
+    if title:
+        ax.set_title(title, fontsize=fontsize)
+    ax.tick_params(labelsize=fontsize - 2)
 
 
 class SwarmRenderer:
