@@ -85,27 +85,25 @@ class SwarmTaskClass(TaskClass):
     def group_map(self, env: EnvBase) -> dict[str, list[str]]:
         return env.group_map
 
-    def observation_spec(self, env: EnvBase):
+    def _group_spec(self, env: EnvBase, keep) -> Any:
+        """The env's unbatched observation spec cut to the agent group's keys ``keep(key)``
+        (the root swarm metrics are no input to any policy)."""
         spec = env.full_observation_spec_unbatched.clone()
+        groups = self.group_map(env)
         for key in list(spec.keys()):
-            if key not in self.group_map(env):
-                del spec[key]  # swarm metrics: not an input to any policy
-        for group in self.group_map(env):
-            for key in NOT_OBSERVED:
-                if key in spec[group].keys():
+            if key not in groups:
+                del spec[key]
+        for group in groups:
+            for key in list(spec[group].keys()):
+                if not keep(key):
                     del spec[(group, key)]
         return spec
 
+    def observation_spec(self, env: EnvBase):
+        return self._group_spec(env, lambda key: key not in NOT_OBSERVED)
+
     def info_spec(self, env: EnvBase):
-        spec = env.full_observation_spec_unbatched.clone()
-        for key in list(spec.keys()):
-            if key not in self.group_map(env):
-                del spec[key]
-        for group in self.group_map(env):
-            for key in list(spec[group].keys()):
-                if key != "info":
-                    del spec[(group, key)]
-        return spec
+        return self._group_spec(env, lambda key: key == "info")
 
     def state_spec(self, env: EnvBase):
         return None
