@@ -111,6 +111,11 @@ class EngineView:
     def max_cycles(self, value: int) -> None:
         self.engine.max_cycles = value
 
+    @property
+    def out_of_bounds(self) -> str:
+        """What the engine does with actions outside the action space (``"clip"``/``"error"``)."""
+        return self.engine.out_of_bounds
+
 
 @dataclass
 class BatchedStep:

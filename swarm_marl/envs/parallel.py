@@ -61,7 +61,6 @@ class SwarmParallelEnv(EngineView, ParallelEnv):
         self.scenario = self.engine.scenario
         self.render_mode = check_render_mode(render_mode)
         self.obs_mode = check_choice("obs_mode", obs_mode, OBS_MODES)
-        self.out_of_bounds = out_of_bounds
         if not isinstance(agent_infos, (bool, np.bool_)):
             raise ValueError(f"agent_infos must be a bool, got {agent_infos!r}")
         self.agent_infos = bool(agent_infos)
@@ -74,7 +73,6 @@ class SwarmParallelEnv(EngineView, ParallelEnv):
         self._obs_space = self._build_observation_space()
         state_size = 2 * p.n_agents * p.dim + (2 * p.n_agents if self.scenario.unicycle else 0)
         self._state_space = spaces.Box(-np.inf, np.inf, (state_size,), np.float32)
-        self._seeded = False
 
     # -- properties ---------------------------------------------------------------------
     @property
