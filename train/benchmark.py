@@ -209,7 +209,7 @@ class Args:
     """comma list of policy models: mlp, gnn (sb3_ppo has mlp only)"""
     seeds: str = "3"
     """training seeds: N (0..N-1), A-B, or a comma list"""
-    frames: int = 84_000
+    frames: int = 100_000
     """training budget per run in frames (swarm-steps; SB3 gets frames * n_agents agent-steps);
     BenchMARL rounds it to whole iterations of --frames-per-batch"""
     n_agents: int = 10
@@ -222,10 +222,10 @@ class Args:
     """comma list of swarm sizes for the scale-generalization evaluation"""
     scale_episodes: int = 5
     """evaluation episodes per policy at every other size of --scale-agents"""
-    n_envs: int = 30
+    n_envs: int = 10
     """swarms collected in parallel by BenchMARL (on- and off-policy)"""
-    frames_per_batch: int = 6000
-    """frames collected per BenchMARL iteration"""
+    frames_per_batch: int = 2000
+    """frames collected per BenchMARL iteration (one policy update for MAPPO/IPPO)"""
     curve_points: int = 10
     """about this many in-training evaluations per BenchMARL run (the sample-efficiency curve)"""
     curve_episodes: int = 10
@@ -239,9 +239,19 @@ class Args:
     layer, whose linear logits overflow the squashed Gaussian to NaN on rendezvous)"""
     ppo_epochs: int = 10
     """MAPPO/IPPO passes over each batch (BenchMARL's on_policy_n_minibatch_iters)"""
-    ppo_minibatch: int = 1000
+    ppo_minibatch: int = 200
     """MAPPO/IPPO minibatch size in frames"""
-    sac_steps: int = 200
+    ppo_lambda: float = 0.9
+    """MAPPO/IPPO GAE λ (BenchMARL's default)"""
+    ppo_normalize_advantage: bool = True
+    """MAPPO/IPPO standardise the advantages of each minibatch (train.benchmarl_ppo; BenchMARL
+    1.5's loss does not, and then MAPPO does not leave the level of random on aggregation)"""
+    ppo_clip_grad: float = 5.0
+    """MAPPO/IPPO gradient-norm clip (BenchMARL's default)"""
+    ppo_tanh_normal: bool = True
+    """MAPPO/IPPO squash the Gaussian into the action bounds (BenchMARL's default); off: a plain
+    Gaussian whose out-of-range actions the env clips (and the evaluation too)"""
+    sac_steps: int = 70
     """MASAC gradient steps per iteration (off_policy_n_optimizer_steps)"""
     sac_batch: int = 256
     """MASAC minibatch size in frames (off_policy_train_batch_size)"""
@@ -272,8 +282,10 @@ QUICK: dict[str, Any] = dict(
 
 #: options that change what a run trains (a result written with other values is trained again)
 TRAIN_KEYS = ("frames", "n_agents", "max_cycles", "n_envs", "frames_per_batch", "curve_points",
-              "curve_episodes", "lr", "mlp_cells", "gnn_head", "ppo_epochs", "ppo_minibatch", "sac_steps",
-              "sac_batch", "sb3_num_swarms", "sb3_n_steps", "sb3_batch_size", "sb3_n_epochs")
+              "curve_episodes", "lr", "mlp_cells", "gnn_head", "ppo_epochs", "ppo_minibatch",
+              "ppo_lambda", "ppo_normalize_advantage", "ppo_clip_grad", "ppo_tanh_normal",
+              "sac_steps", "sac_batch", "sb3_num_swarms", "sb3_n_steps", "sb3_batch_size",
+              "sb3_n_epochs")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -413,10 +425,18 @@ def _experiment(algorithm: str, model: str, scenario: str, task_kwargs: dict, se
     from swarm_marl.envs.benchmarl_tasks import SwarmTask
 
     algo_cfg = {"mappo": MappoConfig, "ippo": IppoConfig, "masac": MasacConfig}[algorithm]
+    algorithm_config = algo_cfg.get_from_yaml()
     task = SwarmTask[scenario.upper()].get_task(dict(task_kwargs))
     cfg = ExperimentConfig.get_from_yaml()
     cfg.sampling_device = cfg.train_device = cfg.buffer_device = "cpu"
     cfg.lr = args.lr
+    if algorithm in ("mappo", "ippo"):
+        from train.benchmarl_ppo import from_benchmarl
+
+        algorithm_config = from_benchmarl(
+            algorithm_config, lmbda=args.ppo_lambda, use_tanh_normal=bool(args.ppo_tanh_normal),
+            normalize_advantage=bool(args.ppo_normalize_advantage))
+        cfg.clip_grad_val = args.ppo_clip_grad
     cfg.render = False
     cfg.checkpoint_interval, cfg.checkpoint_at_end = 0, False
     cfg.save_folder = str(folder)
@@ -441,7 +461,7 @@ def _experiment(algorithm: str, model: str, scenario: str, task_kwargs: dict, se
     cfg.off_policy_train_batch_size = args.sac_batch
     radius = swarm_marl.parallel_env(scenario, **task_kwargs).params.visibility_radius
     model_cfg = _mlp(args) if model == "mlp" else _gnn(args, radius)
-    return Experiment(task=task, algorithm_config=algo_cfg.get_from_yaml(), model_config=model_cfg,
+    return Experiment(task=task, algorithm_config=algorithm_config, model_config=model_cfg,
                       critic_model_config=_mlp(args), seed=seed, config=cfg)
 
 
@@ -498,6 +518,9 @@ class BenchmarlPolicy:
         n = env.params.n_agents
         module = self.module(n)
         index = env._index
+        space = env.action_space(env.possible_agents[0])
+        # an unsquashed Gaussian's mean may leave the bounds: clipped as the env clips in training
+        low, high = space.low, space.high
 
         def act(obs: dict) -> dict:
             x = np.array(env.engine.obs[0], dtype=np.float32)
@@ -511,7 +534,7 @@ class BenchmarlPolicy:
                      "vel": torch.as_tensor(env.velocities, dtype=torch.float32)[None]}
             td = TensorDict({"agents": TensorDict(group, batch_size=[1, n])}, batch_size=[1])
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-                action = module(td).get(("agents", "action"))[0].numpy()
+                action = np.clip(module(td).get(("agents", "action"))[0].numpy(), low, high)
             return {a: action[index[a]] for a in obs}
 
         return act
