@@ -209,7 +209,7 @@ class Args:
     """comma list of policy models: mlp, gnn (sb3_ppo has mlp only)"""
     seeds: str = "3"
     """training seeds: N (0..N-1), A-B, or a comma list"""
-    frames: int = 100_000
+    frames: int = 130_000
     """training budget per run in frames (swarm-steps; SB3 gets frames * n_agents agent-steps);
     BenchMARL rounds it to whole iterations of --frames-per-batch"""
     n_agents: int = 10
@@ -239,7 +239,7 @@ class Args:
     layer, whose linear logits overflow the squashed Gaussian to NaN on rendezvous)"""
     ppo_epochs: int = 10
     """MAPPO/IPPO passes over each batch (BenchMARL's on_policy_n_minibatch_iters)"""
-    ppo_minibatch: int = 200
+    ppo_minibatch: int = 400
     """MAPPO/IPPO minibatch size in frames"""
     ppo_lambda: float = 0.9
     """MAPPO/IPPO GAE λ (BenchMARL's default)"""
