@@ -271,3 +271,35 @@ def test_parallel_and_serial_kernels_are_bit_identical(monkeypatch):
         np.testing.assert_array_equal(getattr(serial.graph, key), getattr(parallel.graph, key))
     for key, value in serial.metrics.items():
         np.testing.assert_array_equal(value, parallel.metrics[key])
+
+
+@pytest.mark.parametrize("family", ["exponential", "inverse_square"])
+@pytest.mark.parametrize("k", [0, 1, 5, 7, 8, 9, 15, 16, 17, 33, 128])
+def test_common_terms_equal_the_numpy_terms_bit_for_bit(family, k):
+    """The fused cohesion/collision/isolation kernel gives the numpy terms' bytes (numpy's
+    pairwise summation included), with empty slots, clipped pairs and collisions."""
+    from swarm_marl.core import rewards as R
+    from swarm_marl.core.interactions import make_interaction
+
+    rng = np.random.default_rng(k)
+    inter = make_interaction({"family": family})
+    nd = rng.uniform(0.0, 3.0, (4, 6, k))
+    nd[..., ::3] = rng.uniform(0.0, 0.3, nd[..., ::3].shape)  # collisions and clipped pairs
+    nm = rng.uniform(size=(4, 6, k)) < 0.7
+    nm[0, 0] = False  # a robot that sees nobody
+    nd[~nm] = 0.0
+    scale = R.cohesion_scale(inter, 3.0)
+    got = accel.common_terms(inter.potential(nd), nd, nm, scale, R.COHESION_CLIP, 0.25)
+    want = (R.cohesion_term(nd, nm, inter, 3.0, scale), R.collision_term(nd, nm, 0.25),
+            R.isolation_term(nm))
+    for g, w in zip(got, want, strict=True):
+        assert g.dtype == w.dtype and g.shape == w.shape
+        assert g.tobytes() == w.tobytes()
+    assert (got[2][0, 0], got[0][0, 0]) == (-1.0, 0.0)
+
+
+def test_common_terms_refuse_more_slots_than_the_replicated_summation():
+    k = accel.COMMON_TERMS_MAX_K + 1
+    z = np.zeros((1, 1, k))
+    with pytest.raises(ValueError, match="at most"):
+        accel.common_terms(z, z, z.astype(bool), (0.0, 1.0), 2.0, 0.25)

@@ -33,10 +33,14 @@ import os
 import numpy as np
 
 __all__ = ["AVAILABLE", "BACKENDS", "BACKEND_ENV", "resolve_backend", "perceive",
-           "gather_relative", "fill_common_obs", "edges", "CELL_LIST_MIN_N"]
+           "gather_relative", "fill_common_obs", "edges", "common_terms", "CELL_LIST_MIN_N",
+           "COMMON_TERMS_MAX_K"]
 
 #: swarms with at least this many robots use the cell list
 CELL_LIST_MIN_N = 512
+#: :func:`common_terms` replicates numpy's summation up to this many neighbour slots (numpy's
+#: pairwise block size); beyond it the numpy terms are used
+COMMON_TERMS_MAX_K = 128
 
 #: all-pairs batches with at least this many ordered pairs (B·N²) run in parallel over swarms
 #: (measured on 2 cores with the work-queue layer: below about 10^6 pairs the thread hand-off
@@ -228,14 +232,23 @@ if AVAILABLE:
         comps[b] = ncomp
 
     @njit(cache=True)
+    def _scratch(n, k):
+        # per-swarm work arrays of _pairs_one: union-find parents, the top-k lists, counts
+        kk = max(k, 1)
+        return (np.empty(n, np.int64), np.empty((n, kk)), np.empty((n, kk), np.int64),
+                np.empty(n, np.int64), np.empty(n, np.int64))
+
+    @njit(cache=True)
     def _pairs_one(b, pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx, nb_mask, nb_dist,
-                   degree, labels, comps, mind, ncoll):
+                   degree, labels, comps, mind, ncoll, parent, kd, ki, cnt, deg):
         n = alive.shape[1]
-        parent = np.arange(n)
-        kd = np.full((n, max(k, 1)), np.inf)
-        ki = np.full((n, max(k, 1)), -1)
-        cnt = np.zeros(n, np.int64)
-        deg = np.zeros(n, np.int64)
+        for i in range(n):
+            parent[i] = i
+            cnt[i] = 0
+            deg[i] = 0
+            for s in range(kd.shape[1]):
+                kd[i, s] = np.inf
+                ki[i, s] = -1
         best = np.inf
         coll = 0
         for i in range(n):
@@ -265,15 +278,18 @@ if AVAILABLE:
     def _perceive_pairs_parallel(pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx,
                                  nb_mask, nb_dist, degree, labels, comps, mind, ncoll):
         for b in prange(alive.shape[0]):
+            parent, kd, ki, cnt, deg = _scratch(alive.shape[1], k)
             _pairs_one(b, pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx, nb_mask,
-                       nb_dist, degree, labels, comps, mind, ncoll)
+                       nb_dist, degree, labels, comps, mind, ncoll, parent, kd, ki, cnt, deg)
 
     @njit(cache=True)
     def _perceive_pairs_serial(pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx,
                                nb_mask, nb_dist, degree, labels, comps, mind, ncoll):
+        # one set of work arrays for every swarm (allocating them per swarm cost ~10 %)
+        parent, kd, ki, cnt, deg = _scratch(alive.shape[1], k)
         for b in range(alive.shape[0]):
             _pairs_one(b, pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx, nb_mask,
-                       nb_dist, degree, labels, comps, mind, ncoll)
+                       nb_dist, degree, labels, comps, mind, ncoll, parent, kd, ki, cnt, deg)
 
     @njit(cache=True)
     def _cells(pos, b, alive, radius):
@@ -466,6 +482,89 @@ if AVAILABLE:
                                 o_mask):
         for bb in range(idx.shape[0]):
             _fill_one(bb, pos, vel, idx, mask, degree, flat, o_vel, o_cnt, o_pos, o_rvel, o_mask)
+
+
+if AVAILABLE:
+
+    @njit(cache=True, inline="always")
+    def _numpy_sum(a, n):
+        # numpy's float64 add.reduce over a contiguous row of n <= 128 entries, operation for
+        # operation (0.0 + its pairwise sum: a plain loop below 8 entries, else 8 accumulators)
+        if n < 8:
+            res = 0.0
+            for i in range(n):
+                res += a[i]
+            return 0.0 + res
+        r0, r1, r2, r3 = a[0], a[1], a[2], a[3]
+        r4, r5, r6, r7 = a[4], a[5], a[6], a[7]
+        i = 8
+        while i < n - (n % 8):
+            r0 += a[i]
+            r1 += a[i + 1]
+            r2 += a[i + 2]
+            r3 += a[i + 3]
+            r4 += a[i + 4]
+            r5 += a[i + 5]
+            r6 += a[i + 6]
+            r7 += a[i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[i]
+            i += 1
+        return 0.0 + res
+
+    @njit(cache=True)
+    def _common_terms(pot, nb_dist, nb_mask, j_d, inv_norm, clip, cd, coh, col, iso):
+        nb, n, k = pot.shape
+        row = np.empty(max(k, 1))
+        for b in range(nb):
+            for i in range(n):
+                cnt = 0
+                hits = 0
+                for s in range(k):
+                    e = (pot[b, i, s] - j_d) * inv_norm
+                    if e > clip:
+                        e = clip
+                    if nb_mask[b, i, s]:
+                        row[s] = e * 1.0
+                        cnt += 1
+                        if nb_dist[b, i, s] < cd:
+                            hits += 1
+                    else:
+                        row[s] = e * 0.0
+                coh[b, i] = -_numpy_sum(row, k) / max(cnt, 1)
+                col[b, i] = 0.0 - hits
+                iso[b, i] = 0.0 - (1.0 if cnt == 0 else 0.0)
+
+
+def common_terms(potential: np.ndarray, nb_dist: np.ndarray, nb_mask: np.ndarray,
+                 scale: tuple[float, float], clip: float,
+                 collision_distance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Compiled :func:`~swarm_marl.core.rewards.cohesion_term`,
+    :func:`~swarm_marl.core.rewards.collision_term` and
+    :func:`~swarm_marl.core.rewards.isolation_term` in one pass over the neighbour slots, bit
+    for bit (the same operations in the same order, numpy's summation included).
+
+    Args:
+        potential: ``J(nb_dist)`` ``(B, N, K)``, computed by the interaction (numpy).
+        nb_dist, nb_mask: the neighbour slots ``(B, N, K)`` (K <= ``COMMON_TERMS_MAX_K``).
+        scale: :func:`~swarm_marl.core.rewards.cohesion_scale` ``(J(δ), J(r) - J(δ))``.
+        clip: the per-pair cohesion clip (``rewards.COHESION_CLIP``).
+        collision_distance: neighbours closer than this collide.
+
+    Returns:
+        ``(cohesion, collision, isolation)``, each ``(B, N)`` float64.
+    """
+    b, n, k = nb_dist.shape
+    if k > COMMON_TERMS_MAX_K:
+        raise ValueError(f"common_terms takes at most {COMMON_TERMS_MAX_K} neighbour slots, got {k}")
+    out = np.empty((b, n)), np.empty((b, n)), np.empty((b, n))
+    _common_terms(np.ascontiguousarray(potential, dtype=np.float64),
+                  np.ascontiguousarray(nb_dist, dtype=np.float64),
+                  np.ascontiguousarray(nb_mask, dtype=np.bool_), float(scale[0]),
+                  1.0 / scale[1], float(clip), float(collision_distance), *out)
+    return out
 
 
 def fill_common_obs(pos, vel, idx, mask, degree, flat, o_vel, o_cnt, o_pos, o_rvel, o_mask) -> None:

@@ -331,6 +331,8 @@ class NoFaults:
     def before_dynamics(self, state: Any, vel: np.ndarray,
                         rng: np.random.Generator | None) -> tuple[Any, np.ndarray]:
         """``(state, applied velocities)``: robots that are not alive apply none."""
+        if state.alive.all():  # vel * 1.0 == vel bit for bit; a copy is cheaper
+            return state, np.array(vel, dtype=np.result_type(vel.dtype, np.bool_))
         return state, vel * state.alive[..., None]
 
     def after_dynamics(self, state: Any, new: Any, vel: np.ndarray) -> Any:

@@ -662,12 +662,20 @@ class Scenario:
         p = self.params
         nd, nm = graph.nb_dist, graph.nb_mask
         n_alive = p.n_agents if graph.alive_or_none is None else state.alive.sum(axis=-1)
+        if graph.compiled and nd.shape[-1] <= accel.COMMON_TERMS_MAX_K:
+            # one compiled pass over the slots, bit for bit the numpy terms below
+            cohesion, collision, isolation = accel.common_terms(
+                p.interaction.potential(nd), nd, nm, self._cohesion_scale, R.COHESION_CLIP,
+                p.collision_distance)
+        else:
+            cohesion = R.cohesion_term(nd, nm, p.interaction, p.visibility_radius,
+                                       self._cohesion_scale)
+            collision = R.collision_term(nd, nm, p.collision_distance)
+            isolation = R.isolation_term(nm)
         return {
-            "cohesion": R.cohesion_term(nd, nm, p.interaction, p.visibility_radius,
-                                        self._cohesion_scale),
-            "collision": R.collision_term(nd, nm, p.collision_distance),
-            "connectivity": R.isolation_term(nm) + R.components_term(graph.components, n_alive,
-                                                                      p.n_agents),
+            "cohesion": cohesion,
+            "collision": collision,
+            "connectivity": isolation + R.components_term(graph.components, n_alive, p.n_agents),
             "effort": R.effort_term(vel, p.max_speed),
         }
 
