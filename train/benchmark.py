@@ -38,37 +38,33 @@ Budget and training settings
 ``--frames`` is the budget of every run, counted as BenchMARL counts: one frame is one step of
 one swarm of n robots (SB3 counts agent-steps, so its run gets ``frames · n_agents`` timesteps:
 the same experience). BenchMARL runs collect ``--frames-per-batch`` frames per iteration from
-``--n-envs`` swarms (6000 = 30 swarms × one 200-step episode) and evaluate ``--curve-episodes``
+``--n-envs`` swarms (2000 = 10 swarms × one 200-step episode) and evaluate ``--curve-episodes``
 episodes every ``iterations / --curve-points`` iterations (the curves). BenchMARL's defaults are
-kept except where a 2-core CPU budget needs otherwise (all are options): learning rate 3e-4
-(SB3's; BenchMARL's 5e-5 barely moves in a budget this small), MLPs of 64-64 cells (SB3's
-``net_arch``, so the SB3 row has the same network), PPO 10 passes over each batch in minibatches
-of 1000 frames (BenchMARL: 45 × 400, 675 gradient steps per batch: 133 frames/s for MAPPO-MLP
-here), MASAC 200 gradient steps of 256 frames per batch (BenchMARL: 1000 × 128) with a replay
-memory of ``min(frames, 10^6)`` frames (every frame of the run; on rendezvous, 396 observation
-floats per robot, that is about 2.8 GB at the default budget); one torch thread.
+kept except where a 2-core CPU budget or learning at all needs otherwise (all are options):
 
-Frames/s measured on this machine (2 CPU cores shared with other work, load 1.5-2), one run of
-2 iterations × 6000 frames per cell with the settings above (``--seeds 1 --frames 12000``), from
-each run's wall time (setup and the in-training evaluations included):
+* MAPPO and IPPO standardise each minibatch's advantages (:mod:`train.benchmarl_ppo`;
+  ``--no-ppo-normalize-advantage`` restores BenchMARL 1.5's loss). Without it MAPPO does not
+  leave the level of ``random`` on ``aggregation``: same seed, 2000-frame iterations, 10 passes
+  of 200-frame minibatches, its training episodes averaged -88 over the last ten of 80
+  iterations (160k frames) against -63 with it (both -83 over the first ten; random: -77, the
+  best law: -42, both from the README's SB3 table);
+* learning rate 3e-4 (SB3's; BenchMARL's 5e-5 barely moves in a budget this small), MLPs of 64-64
+  cells (SB3's ``net_arch``, so the SB3 row has the same network);
+* PPO iterations of 2000 frames (BenchMARL: 6000), so that a run makes 65 policy updates, each 10
+  passes over the batch in minibatches of 400 frames (50 gradient steps; BenchMARL: 45 passes of
+  400, 675 steps per 6000 frames);
+* MASAC 70 gradient steps of 256 frames per 2000-frame iteration (about 9 uses of each frame;
+  BenchMARL: 1000 steps of 128 per 6000) with a replay memory of ``min(frames, 10^6)`` frames
+  (every frame of the run; on rendezvous, 396 observation floats per robot, about 4 GB at the
+  default budget);
+* one torch thread per run.
 
-===============  ===========  =========  ==============  ==========  ==========
-frames/s         aggregation  obstacles  path_following  rendezvous  all four
-===============  ===========  =========  ==============  ==========  ==========
-mappo / mlp      2687         2320       2116            930         1702
-ippo / mlp       2338         2048       2092            928         1618
-masac / mlp      1470         1195       1290            570         988
-mappo / gnn      803          793        689             582         705
-ippo / gnn       796          779        718             626         724
-masac / gnn      589          504        480             174         347
-sb3_ppo / mlp    1048         943        1002            783         933
-===============  ===========  =========  ==============  ==========  ==========
-
-One frame of every cell (4 scenarios × 7 algorithm-models × 3 seeds) therefore costs 0.108 s of
-training. The evaluation costs about 10 s per learned run (10 episodes at n = 10, 5 each at 30
-and 100; 5 s on rendezvous, n = 10 only) and 10-60 s per scenario for the laws: about 17 min.
-The default ``--frames 84000`` (14 iterations) gives 151 min of training, about 2.8 hours in
-all. ``card.md`` reports the wall time each run actually took, and the total.
+The default ``--frames 130000`` takes about 3 hours on 2 cores when the card runs as three
+processes (``--scenarios rendezvous``, ``--scenarios aggregation,obstacles`` and
+``--scenarios path_following`` into the same ``--out``, then one plain run that trains nothing
+and writes the card), about 5 as one. The evaluation costs about 10 s per learned run (10
+episodes at n = 10, 5 each at 30 and 100) and 10-60 s per scenario for the laws. ``card.md``
+reports the wall time each run took, and the total.
 
 Evaluation on the same footing as the analytic laws
 ---------------------------------------------------
