@@ -86,3 +86,33 @@ def test_gnn_policy_trains_on_the_visibility_graph(tmp_path):
     exp.run()
     assert exp.total_frames >= 120
     assert all(torch.isfinite(p).all() for p in exp.policy.parameters())
+
+
+@pytest.mark.parametrize("algo", ["mappo", "ippo"])
+@pytest.mark.parametrize("normalize", [True, False])
+def test_card_ppo_configs_set_the_loss_advantage_standardisation(algo, normalize, tmp_path):
+    """train.benchmarl_ppo: BenchMARL's MAPPO/IPPO config with its values, plus a loss that
+    standardises advantages when asked (BenchMARL 1.5 hard-codes False); it trains."""
+    from train.benchmarl_ppo import from_benchmarl
+
+    base = ALGOS[algo].get_from_yaml()
+    cfg = from_benchmarl(base, normalize_advantage=normalize, lmbda=0.95)
+    assert (cfg.normalize_advantage, cfg.lmbda, cfg.clip_epsilon) == (normalize, 0.95,
+                                                                       base.clip_epsilon)
+    assert cfg.associated_class().__name__.lower() == algo and cfg.on_policy()
+    task = SwarmTask.AGGREGATION.get_task({"n_agents": 3, "max_cycles": 15})
+    exp = Experiment(task=task, algorithm_config=cfg, model_config=MlpConfig.get_from_yaml(),
+                     critic_model_config=MlpConfig.get_from_yaml(), seed=0,
+                     config=_config(tmp_path))
+    assert exp.losses["agents"].normalize_advantage is normalize
+    exp.run()
+    assert all(torch.isfinite(p).all() for p in exp.policy.parameters())
+
+
+def test_card_ppo_configs_refuse_other_configs_and_unknown_fields():
+    from train.benchmarl_ppo import from_benchmarl
+
+    with pytest.raises(TypeError, match="MappoConfig or IppoConfig"):
+        from_benchmarl(MasacConfig.get_from_yaml())
+    with pytest.raises(TypeError, match="unknown"):
+        from_benchmarl(MappoConfig.get_from_yaml(), normalise_advantage=True)
