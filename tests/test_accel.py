@@ -303,3 +303,22 @@ def test_common_terms_refuse_more_slots_than_the_replicated_summation():
     z = np.zeros((1, 1, k))
     with pytest.raises(ValueError, match="at most"):
         accel.common_terms(z, z, z.astype(bool), (0.0, 1.0), 2.0, 0.25)
+
+
+@pytest.mark.parametrize("n", [50, 64, 80])
+@pytest.mark.parametrize("k_frac", [0.1, 0.5, 1.0])
+def test_ranked_and_inserted_neighbour_slots_equal_reference(n, k_frac):
+    """A robot sees up to RANK_MAX candidates ranked directly, more are inserted into the top-K
+    list: dense swarms with exact ties (a lattice) and some dead robots straddle the switch."""
+    rng = np.random.default_rng(n)
+    pos = np.round(rng.uniform(-2.5, 2.5, (3, n, 2)) * 2) / 2  # dense, with exact ties
+    alive = rng.random((3, n)) > 0.05
+    k = max(1, int(round(k_frac * (n - 1))))
+    degree = reference(pos, alive, 2.5, k, 0.3)["degree"]
+    assert degree.max() > accel.RANK_MAX >= degree[alive].min()
+    assert_same(accel.perceive(pos, alive, 2.5, k, 0.3, cells=False),
+                reference(pos, alive, 2.5, k, 0.3))
+    fov = FieldOfView(random_headings(rng, 3, n, 2), math.pi / 2)
+    assert_same(accel.perceive(pos, alive, 2.5, k, 0.3, cells=False, heading=fov.heading,
+                               cos_min=fov.cos_min),
+                fov_reference(pos, alive, 2.5, k, 0.3, fov.heading, math.pi / 2))

@@ -38,6 +38,9 @@ __all__ = ["AVAILABLE", "BACKENDS", "BACKEND_ENV", "resolve_backend", "perceive"
 
 #: swarms with at least this many robots use the cell list
 CELL_LIST_MIN_N = 512
+#: the all-pairs kernel ranks up to this many visible candidates of a robot directly (beyond:
+#: insertion into the top-K list; both give the same sorted slots)
+RANK_MAX = 32
 #: :func:`common_terms` replicates numpy's summation up to this many neighbour slots (numpy's
 #: pairwise block size); beyond it the numpy terms are used
 COMMON_TERMS_MAX_K = 128
@@ -233,22 +236,47 @@ if AVAILABLE:
 
     @njit(cache=True)
     def _scratch(n, k):
-        # per-swarm work arrays of _pairs_one: union-find parents, the top-k lists, counts
+        # per-swarm work arrays of _pairs_one: union-find parents, the top-k lists, counts and
+        # degrees, and every robot's visible candidates (distance, index) in index order
         kk = max(k, 1)
+        m = max(n - 1, 1)
         return (np.empty(n, np.int64), np.empty((n, kk)), np.empty((n, kk), np.int64),
-                np.empty(n, np.int64), np.empty(n, np.int64))
+                np.empty(n, np.int64), np.empty(n, np.int64), np.empty((n, m)),
+                np.empty((n, m), np.int64))
+
+    @njit(cache=True, inline="always")
+    def _top_k(i, m, k, bd, bj, kd, ki):
+        # the k nearest of robot i's m candidates, sorted by (distance, index); returns the count.
+        # Up to RANK_MAX candidates each one's rank is counted directly (no data-dependent
+        # branches: twice as fast as inserting at 10 robots), beyond that they are inserted
+        if m <= RANK_MAX:
+            for a in range(m):
+                da = bd[i, a]
+                ja = bj[i, a]
+                r = 0
+                for c in range(m):
+                    dc = bd[i, c]
+                    r += (dc < da) | ((dc == da) & (bj[i, c] < ja))
+                if r < k:
+                    kd[i, r] = da
+                    ki[i, r] = ja
+            return min(m, k)
+        for s in range(kd.shape[1]):
+            kd[i, s] = np.inf
+            ki[i, s] = -1
+        c = 0
+        for a in range(m):
+            c = _insert(kd[i], ki[i], c, k, bd[i, a], bj[i, a])
+        return c
 
     @njit(cache=True)
     def _pairs_one(b, pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx, nb_mask, nb_dist,
-                   degree, labels, comps, mind, ncoll, parent, kd, ki, cnt, deg):
+                   degree, labels, comps, mind, ncoll, parent, kd, ki, cnt, deg, bd, bj):
         n = alive.shape[1]
         for i in range(n):
             parent[i] = i
             cnt[i] = 0
             deg[i] = 0
-            for s in range(kd.shape[1]):
-                kd[i, s] = np.inf
-                ki[i, s] = -1
         best = np.inf
         coll = 0
         for i in range(n):
@@ -261,15 +289,17 @@ if AVAILABLE:
                 best, coll = _visit(parent, i, j, d, radius, cd, best, coll)
                 if d <= radius:
                     if not cone or _in_cone(pos, heading, b, i, j, cos_min):
+                        bd[i, deg[i]] = d
+                        bj[i, deg[i]] = j
                         deg[i] += 1
-                        if k > 0:
-                            cnt[i] = _insert(kd[i], ki[i], cnt[i], k, d, j)
                     if not cone or _in_cone(pos, heading, b, j, i, cos_min):
+                        bd[j, deg[j]] = d
+                        bj[j, deg[j]] = i
                         deg[j] += 1
-                        if k > 0:
-                            cnt[j] = _insert(kd[j], ki[j], cnt[j], k, d, i)
         for i in range(n):
             degree[b, i] = deg[i]
+            if k > 0:
+                cnt[i] = _top_k(i, deg[i], k, bd, bj, kd, ki)
         mind[b] = best if best < np.inf else -1.0  # metrics.NO_PAIR: fewer than two robots
         ncoll[b] = coll
         _finish(b, n, k, alive, parent, cnt, kd, ki, nb_idx, nb_mask, nb_dist, labels, comps)
@@ -278,18 +308,20 @@ if AVAILABLE:
     def _perceive_pairs_parallel(pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx,
                                  nb_mask, nb_dist, degree, labels, comps, mind, ncoll):
         for b in prange(alive.shape[0]):
-            parent, kd, ki, cnt, deg = _scratch(alive.shape[1], k)
+            parent, kd, ki, cnt, deg, bd, bj = _scratch(alive.shape[1], k)
             _pairs_one(b, pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx, nb_mask,
-                       nb_dist, degree, labels, comps, mind, ncoll, parent, kd, ki, cnt, deg)
+                       nb_dist, degree, labels, comps, mind, ncoll, parent, kd, ki, cnt, deg, bd,
+                       bj)
 
     @njit(cache=True)
     def _perceive_pairs_serial(pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx,
                                nb_mask, nb_dist, degree, labels, comps, mind, ncoll):
         # one set of work arrays for every swarm (allocating them per swarm cost ~10 %)
-        parent, kd, ki, cnt, deg = _scratch(alive.shape[1], k)
+        parent, kd, ki, cnt, deg, bd, bj = _scratch(alive.shape[1], k)
         for b in range(alive.shape[0]):
             _pairs_one(b, pos, alive, radius, k, cd, cone, heading, cos_min, nb_idx, nb_mask,
-                       nb_dist, degree, labels, comps, mind, ncoll, parent, kd, ki, cnt, deg)
+                       nb_dist, degree, labels, comps, mind, ncoll, parent, kd, ki, cnt, deg, bd,
+                       bj)
 
     @njit(cache=True)
     def _cells(pos, b, alive, radius):
