@@ -131,6 +131,26 @@ def test_new_evaluation_settings_reuse_the_weights(card, tmp_path):
     assert len(r["episodes"][str(bm.QUICK["n_agents"])]) == 3
 
 
+def test_no_train_writes_a_partial_card_from_the_finished_runs(card, tmp_path):
+    out, _ = card
+    copy = tmp_path / "card"
+    shutil.copytree(out, copy)
+    gone = ["aggregation__mappo_gnn__0", "obstacles__masac_mlp__1"]
+    for name in gone:
+        shutil.rmtree(copy / "runs" / name)
+    res = bm.main(["--quick", "--out", str(copy), "--quiet", "--no-train"])
+    assert res["counts"] == {"trained": 0, "evaluated": 0, "failed": 0, "pending": 2,
+                             "skipped": len(SCENARIOS) * len(CELLS) * len(SEEDS) - 2}
+    assert not any((copy / "runs" / name).exists() for name in gone)  # nothing was trained
+    data = json.loads((copy / "card.json").read_text())
+    assert data["pending_runs"] == gone
+    assert len(data["runs"]) == len(SCENARIOS) * len(CELLS) * len(SEEDS) - 2
+    md = (copy / "card.md").read_text()
+    assert "The card is partial: 2 of" in md and all(f"`{name}`" in md for name in gone)
+    # the cell that lost one of its seeds is still in the table, from the other seed
+    assert "mappo/gnn" in md.split("## aggregation")[1].split("## ")[0]
+
+
 def test_policy_wrapper_acts_as_the_benchmarl_policy(tmp_path):
     """The PettingZoo-side wrapper gives the actions BenchMARL's own policy gives on the TorchRL
     env's observation of the same seeded start (MLP and GNN)."""

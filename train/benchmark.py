@@ -134,7 +134,9 @@ whose result was written with the same settings (an interrupted run starts again
 evaluation settings changed, the saved weights are evaluated again without training. A run whose
 training raises (e.g. NaN actions) is recorded as failed, listed in ``card.md`` and skipped on a
 rerun (delete its folder to try again); the card goes on. Every file is written atomically
-(:mod:`train.common_io`).
+(:mod:`train.common_io`). ``--no-train`` writes the card from the runs finished so far, without
+training the others (listed in ``card.md`` as pending): a long card can be read while it runs,
+e.g. from another process on the same ``--out``.
 
 ``--quick`` replaces every option left at its default by a tiny value (:data:`QUICK`: 2 seeds,
 4 robots, 10-step episodes, 2 iterations of 100 frames, 2 evaluation episodes, scale n = 4, 8):
@@ -259,6 +261,9 @@ class Args:
     """SB3 PPO minibatch size (agent-steps)"""
     sb3_n_epochs: int = 10
     """SB3 PPO passes over each rollout"""
+    train: bool = True
+    """train the runs not finished yet; --no-train writes the card from the finished runs only
+    (a long card can be read while it runs; the others are listed in card.md as pending)"""
     torch_threads: int = 1
     """torch.set_num_threads (one is fastest for these small networks on a shared CPU)"""
     quick: bool = False
@@ -744,6 +749,14 @@ def _fingerprints(args: Args, job: dict) -> tuple[dict, dict]:
     return train, ev
 
 
+def _trained(job: dict, args: Args, out: Path) -> bool:
+    """Whether the run's training finished (or failed) with the current training settings."""
+    path = out / "runs" / job["name"] / "result.json"
+    if not path.exists():
+        return False
+    return json.loads(path.read_text()).get("train_fp") == _fingerprints(args, job)[0]
+
+
 def _run(job: dict, args: Args, out: Path) -> tuple[dict, str]:
     """Train (unless done) and evaluate one run; returns its result and what was done
     (``"skipped"``, ``"evaluated"``, ``"trained"`` or ``"failed"``: training raised, e.g. on
@@ -915,6 +928,11 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
            f"{invocation['wall_s'] / 60:.1f} min ({invocation['trained']} runs trained, "
            f"{invocation['evaluated']} re-evaluated, {invocation['skipped']} skipped, "
            f"{invocation['failed']} failed).", ""]
+    if invocation.get("pending"):
+        md += [f"**The card is partial: {len(invocation['pending'])} of "
+               f"{len(invocation['pending']) + len(results) + len(failed)} runs are not trained "
+               "yet** (written with `--no-train`; the same command without it trains them):", "",
+               ", ".join(f"`{name}`" for name in invocation["pending"]), ""]
     if failed:
         md += [f"**{len(failed)} runs failed** (not in the tables; delete a run's folder under "
                "`runs/` to try it again):", ""]
@@ -1042,6 +1060,7 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
                                                "frames", "train_s", "eval_s", "episodes",
                                                "starts", "not_applicable", "curve")})
     card["failed_runs"] = failed
+    card["pending_runs"] = list(invocation.get("pending", []))
     card["analytic"] = analytic
     card["versions"] = _versions()
     atomic_write_json(card, out / "card.json")
@@ -1159,9 +1178,18 @@ def main(argv: list[str] | None = None) -> dict:
         if bar is not None:
             bar.update()
     results = []
+    pending = []
+    if not args.train:
+        counts["pending"] = 0
     for job in jobs:
         if bar is not None:
             bar.set_postfix_str(job["name"])
+        if not args.train and not _trained(job, args, out):
+            counts["pending"] += 1
+            pending.append(job["name"])
+            if bar is not None:
+                bar.update()
+            continue
         result, done = _run(job, args, out)
         counts[done] += 1
         results.append(result)
@@ -1176,7 +1204,7 @@ def main(argv: list[str] | None = None) -> dict:
     if bar is not None:
         bar.close()
     _merge_marl_eval(out, [j["name"] for j in jobs])
-    invocation = {**counts, "wall_s": time.time() - t0}
+    invocation = {**counts, "wall_s": time.time() - t0, "pending": pending}
     card = _write_card(args, out, results, analytic, invocation, argv)
     invocation["wall_s"] = time.time() - t0
     if not args.quiet:
