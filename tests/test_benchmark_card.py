@@ -62,6 +62,18 @@ def test_outputs_cover_every_cell(card):
     assert (out / "plots" / "aggregate_score.png").stat().st_size > 1000
     assert set(data["aggregate"]["scores"]) == {f"{a}/{m}" for a, m in CELLS}
     assert "## Budget" in md and "## Aggregate score" in md and "## Scale generalization" in md
+    # the summary: one row per policy, one column per scenario, the tables' numbers
+    summary = md.split("## Summary\n", 1)[1].split("## Results", 1)[0]
+    first, scale = summary.split("| policy |")[1:3]
+    assert first.splitlines()[0].split("|")[:-1] == [f" {sc} " for sc in SCENARIOS]
+    for sc_i, sc in enumerate(SCENARIOS):
+        for rec in data["scenarios"][sc]["summary"]:
+            row = next(r for r in first.splitlines() if r.startswith(f"| {rec['policy']} |"))
+            assert row.split(" | ")[sc_i + 1].strip(" |") == \
+                f"{bm._fmt(rec['return'])} ± {bm._fmt(rec['return_ci95'])}"
+    ns = bm._scale_ns(bm._resolve(bm.Args(quick=True)))
+    row = next(r for r in scale.splitlines() if r.startswith("| mappo/mlp |"))
+    assert row.split(" | ")[1].count(" / ") == len(ns) - 1
     # marl-eval: one file per BenchMARL run, and all of them merged
     merged = json.loads((out / "marl_eval" / "all.json").read_text())["swarm_marl"]
     for sc in SCENARIOS:

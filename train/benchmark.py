@@ -877,6 +877,46 @@ def _fmt(v: float) -> str:
     return f"{v:.3g}" if abs(v) < 1e4 else f"{v:.3e}"
 
 
+def _summary_tables(card: dict, scenarios: list[str], labels: list[str], ns: list[int],
+                    n0: int) -> list[str]:
+    """Markdown lines: mean return ± 95 % CI of every policy on every scenario at n0, then
+    the mean return at every n of the scale evaluation (one column per scenario)."""
+    present = {rec["policy"] for sc in scenarios for rec in card["scenarios"][sc]["summary"]}
+    policies = [label for label in labels if label in present]  # runs that failed: none
+    for sc in scenarios:
+        policies += [rec["policy"] for rec in card["scenarios"][sc]["summary"]
+                     if rec["policy"] not in policies]
+
+    def cell(recs, policy, n=None, ci=True):
+        for rec in recs:
+            if rec["policy"] == policy and (n is None or rec["n"] == n):
+                return f"{_fmt(rec['return'])} ± {_fmt(rec['return_ci95'])}" if ci else \
+                    _fmt(rec["return"])
+        return "–"
+
+    head = "| policy | " + " | ".join(scenarios) + " |"
+    rule = "|---|" + "---:|" * len(scenarios)
+    lines = ["## Summary", "",
+             f"Mean episode return ± 95 % CI at n = {n0} (learned: over training seeds; laws and "
+             "random: over episodes; – : not applicable or not run). Best analytic law per "
+             "scenario: " + ", ".join(f"{sc} **{card['scenarios'][sc]['best_law']}**"
+                                      for sc in scenarios) + ".", "", head, rule]
+    for pol in policies:
+        lines.append(f"| {pol} | " + " | ".join(cell(card["scenarios"][sc]["summary"], pol)
+                                              for sc in scenarios) + " |")
+    lines += ["", f"Mean episode return at n = {' / '.join(map(str, ns))} (policies trained at "
+              f"n = {n0}; the tables under Scale generalization have the intervals and the "
+              "other metrics).", "", head, rule]
+    for pol in policies:
+        cells = []
+        for sc in scenarios:
+            recs = card["scenarios"][sc].get("scale", {}).get("summary", [])
+            vals = [cell(recs, pol, n, ci=False) for n in ns]
+            cells.append("–" if all(v == "–" for v in vals) else " / ".join(vals))
+        lines.append(f"| {pol} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, dict],
                 invocation: dict, argv: list[str] | None) -> dict:
     from train import card_plots
@@ -1049,6 +1089,10 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
                               "seeded starts).")
         md += ["", f"![{sc} scale](plots/{f_scale.name})", ""]
         card["scenarios"][sc]["scale"] = {"summary": summary, "not_applicable": na}
+
+    # summary (placed after the budget) ----------------------------------------------------------
+    at = md.index(f"## Results at n = {n0}")
+    md[at:at] = _summary_tables(card, scenarios, labels, ns, n0)
 
     md += ["## Files", "",
            "`card.json` (every number above, every episode, the config), `marl_eval/*.json` "
