@@ -890,8 +890,11 @@ def _summary_tables(card: dict, scenarios: list[str], labels: list[str], ns: lis
     def cell(recs, policy, n=None, ci=True):
         for rec in recs:
             if rec["policy"] == policy and (n is None or rec["n"] == n):
-                return f"{_fmt(rec['return'])} ± {_fmt(rec['return_ci95'])}" if ci else \
-                    _fmt(rec["return"])
+                if not ci:
+                    return _fmt(rec["return"])
+                if rec.get("return_n", 2) < 2:  # one seed (a partial card): no interval
+                    return f"{_fmt(rec['return'])} (1 seed)"
+                return f"{_fmt(rec['return'])} ± {_fmt(rec['return_ci95'])}"
         return "–"
 
     head = "| policy | " + " | ".join(scenarios) + " |"
