@@ -59,10 +59,11 @@ kept except where a 2-core CPU budget or learning at all needs otherwise (all ar
   default budget);
 * one torch thread per run.
 
-The default ``--frames 130000`` takes about 3 hours on 2 cores when the card runs as three
+The default ``--frames 130000`` should take about 3 hours on 2 cores when the card runs as three
 processes (``--scenarios rendezvous``, ``--scenarios aggregation,obstacles`` and
 ``--scenarios path_following`` into the same ``--out``, then one plain run that trains nothing
-and writes the card), about 5 as one. The evaluation costs about 10 s per learned run (10
+and writes the card): the first 68 of its 84 runs took 123 min that way here (estimate for
+the other 16: 50 min). The evaluation costs about 10 s per learned run (10
 episodes at n = 10, 5 each at 30 and 100) and 10-60 s per scenario for the laws. ``card.md``
 reports the wall time each run took, and the total.
 
