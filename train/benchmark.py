@@ -750,23 +750,18 @@ def _fingerprints(args: Args, job: dict) -> tuple[dict, dict]:
     return train, ev
 
 
-def _trained(job: dict, args: Args, out: Path) -> bool:
-    """Whether the run's training finished (or failed) with the current training settings."""
-    path = out / "runs" / job["name"] / "result.json"
-    if not path.exists():
-        return False
-    return json.loads(path.read_text()).get("train_fp") == _fingerprints(args, job)[0]
-
-
 def _run(job: dict, args: Args, out: Path) -> tuple[dict, str]:
     """Train (unless done) and evaluate one run; returns its result and what was done
     (``"skipped"``, ``"evaluated"``, ``"trained"`` or ``"failed"``: training raised, e.g. on
     NaN actions; the result then holds ``failed``, the error, and a rerun skips it too: delete
-    the run's folder to try again)."""
+    the run's folder to try again; with ``--no-train``, ``(None, "pending")`` for a run whose
+    training has not finished with the current settings)."""
     run_dir = out / "runs" / job["name"]
     path = run_dir / "result.json"
     train_fp, eval_fp = _fingerprints(args, job)
     old = json.loads(path.read_text()) if path.exists() else None
+    if not args.train and (old is None or old.get("train_fp") != train_fp):
+        return None, "pending"
     if old is not None and old.get("train_fp") == train_fp and (
             old.get("eval_fp") == eval_fp or "failed" in old):
         return old, "skipped"
@@ -1232,14 +1227,13 @@ def main(argv: list[str] | None = None) -> dict:
     for job in jobs:
         if bar is not None:
             bar.set_postfix_str(job["name"])
-        if not args.train and not _trained(job, args, out):
-            counts["pending"] += 1
+        result, done = _run(job, args, out)
+        counts[done] += 1
+        if done == "pending":
             pending.append(job["name"])
             if bar is not None:
                 bar.update()
             continue
-        result, done = _run(job, args, out)
-        counts[done] += 1
         results.append(result)
         if bar is not None:
             bar.update()
