@@ -62,6 +62,7 @@ def test_outputs_cover_every_cell(card):
     assert (out / "plots" / "aggregate_score.png").stat().st_size > 1000
     assert set(data["aggregate"]["scores"]) == {f"{a}/{m}" for a, m in CELLS}
     assert "## Budget" in md and "## Aggregate score" in md and "## Scale generalization" in md
+    assert f"Training seeds {', '.join(map(str, SEEDS))};" in md
     # the summary: one row per policy, one column per scenario, the tables' numbers
     summary = md.split("## Summary\n", 1)[1].split("## Results", 1)[0]
     first, scale = summary.split("| policy |")[1:3]

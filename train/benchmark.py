@@ -933,7 +933,8 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
     md = ["# swarm_marl benchmark card", "", f"Command: `{cmd.strip()}`", "",
           f"Environment of every run: `{json.dumps(_train_kwargs(args, ''))}` (other parameters: "
           f"the scenario's defaults; rendezvous: also `{json.dumps(SCENARIO_PARAMS['rendezvous'])}`, "
-          "see `train.benchmark.SCENARIO_PARAMS`). Training seeds {_seeds(args.seeds)}; evaluation on seeds "
+          "see `train.benchmark.SCENARIO_PARAMS`). "
+          f"Training seeds {', '.join(map(str, _seeds(args.seeds)))}; evaluation on seeds "
           f"{EVAL_SEED0}–{EVAL_SEED0 + args.eval_episodes - 1} (the same starts for every policy). "
           "± is the 95 % CI: over training seeds for learned rows (the `episodes` column then "
           "counts seeds; each seed's value is its mean over the evaluation episodes), over "
