@@ -1,8 +1,9 @@
 """The benchmark card (train.benchmark) end to end on its --quick budget.
 
 One quick card (4 scenarios × MAPPO/IPPO/MASAC × MLP/GNN + SB3 PPO, 2 seeds, 4 robots) is run
-once per module (about a minute on 2 cores); the tests read its outputs, rerun it, and check
-that a trained policy is evaluated on the same seeded starts as the analytic laws.
+once per module in two worker processes (about a minute on 2 cores); the tests read its
+outputs, rerun it, check that a trained policy is evaluated on the same seeded starts as the
+analytic laws, and that runs trained in this process give what the workers gave.
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ SEEDS = bm._seeds(bm.QUICK["seeds"])
 @pytest.fixture(scope="module")
 def card(tmp_path_factory):
     out = tmp_path_factory.mktemp("card")
-    result = bm.main(["--quick", "--out", str(out), "--quiet"])
+    # two worker processes (the default on 2 cores; explicit so that every machine tests them)
+    result = bm.main(["--quick", "--out", str(out), "--quiet", "--jobs", "2"])
     return out, result
 
 
@@ -133,6 +135,27 @@ def test_rerun_skips_finished_runs(card):
     assert (out / "card.md").exists()
 
 
+def test_runs_in_this_process_reproduce_the_workers_runs(card, tmp_path):
+    out, _ = card
+    argv = ["--quick", "--out", str(tmp_path), "--quiet", "--jobs", "1", "--scenarios",
+            "path_following", "--algorithms", "ippo,masac,sb3_ppo", "--models", "mlp,gnn",
+            "--seeds", "1"]
+    res = bm.main(argv)
+    assert res["counts"]["trained"] == 5
+    ours, theirs = _runs(tmp_path), _runs(out)
+    for key, run in ours.items():
+        assert run["curve"] == theirs[key]["curve"], key
+        assert run["episodes"] == theirs[key]["episodes"], key
+
+
+def test_jobs_must_not_be_negative():
+    with pytest.raises(ValueError, match="--jobs must be >= 0"):
+        bm._resolve(bm.Args(jobs=-1))
+    assert bm._n_workers(bm.Args(jobs=0), 100) >= 1
+    assert bm._n_workers(bm.Args(jobs=4), 3) == 3
+    assert bm._n_workers(bm.Args(jobs=4), 0) == 1
+
+
 def test_new_evaluation_settings_reuse_the_weights(card, tmp_path):
     out, _ = card
     copy = tmp_path / "card"
@@ -223,8 +246,8 @@ def test_a_failed_run_is_reported_and_not_retried(tmp_path, monkeypatch):
         calls.append(job["name"])
         raise ValueError("actions must be finite; got NaN/inf")
 
-    monkeypatch.setattr(bm, "_train_benchmarl", diverge)
-    argv = ["--quick", "--out", str(tmp_path), "--quiet", "--scenarios", "aggregation",
+    monkeypatch.setattr(bm, "_train_benchmarl", diverge)  # in this process: --jobs 1
+    argv = ["--quick", "--out", str(tmp_path), "--quiet", "--jobs", "1", "--scenarios", "aggregation",
             "--algorithms", "mappo,sb3_ppo", "--models", "mlp", "--seeds", "1"]
     res = bm.main(argv)
     assert res["counts"] == {"trained": 1, "evaluated": 0, "skipped": 0, "failed": 1}

@@ -153,6 +153,7 @@ import hashlib
 import io
 import json
 import logging
+import os
 import platform
 import shutil
 import sys
@@ -266,7 +267,11 @@ class Args:
     """train the runs not finished yet; --no-train writes the card from the finished runs only
     (a long card can be read while it runs; the others are listed in card.md as pending)"""
     torch_threads: int = 1
-    """torch.set_num_threads (one is fastest for these small networks on a shared CPU)"""
+    """torch.set_num_threads of every run (one is fastest for these small networks on a shared
+    CPU)"""
+    jobs: int = 0
+    """runs trained at once, each in its own worker process (0: one per CPU core; 1: one after
+    the other in this process). Every run seeds itself, so the results do not depend on it"""
     quick: bool = False
     """tiny budget for a smoke test: every option left at its default takes its QUICK value"""
     progress: bool = False
@@ -306,7 +311,16 @@ def _resolve(args: Args) -> Args:
                              f"{getattr(args, name)!r}")
     if args.frames < 1 or args.frames_per_batch < 1 or args.n_envs < 1:
         raise ValueError("--frames, --frames-per-batch and --n-envs must be >= 1")
+    if args.jobs < 0:
+        raise ValueError(f"--jobs must be >= 0 (0: one per CPU core), got {args.jobs}")
     return args
+
+
+def _n_workers(args: Args, todo: int) -> int:
+    """Worker processes for ``todo`` pending tasks: ``--jobs`` (0: the CPU cores), at most one
+    per task."""
+    jobs = args.jobs or os.cpu_count() or 1
+    return max(1, min(jobs, todo))
 
 
 def _list(text: str) -> list[str]:
@@ -750,12 +764,13 @@ def _fingerprints(args: Args, job: dict) -> tuple[dict, dict]:
     return train, ev
 
 
-def _run(job: dict, args: Args, out: Path) -> tuple[dict, str]:
+def _run(job: dict, args: Args, out: Path, work: bool = True) -> tuple[dict | None, str]:
     """Train (unless done) and evaluate one run; returns its result and what was done
     (``"skipped"``, ``"evaluated"``, ``"trained"`` or ``"failed"``: training raised, e.g. on
     NaN actions; the result then holds ``failed``, the error, and a rerun skips it too: delete
     the run's folder to try again; with ``--no-train``, ``(None, "pending")`` for a run whose
-    training has not finished with the current settings)."""
+    training has not finished with the current settings). With ``work=False`` a run that needs
+    training or evaluation is left alone: ``(None, "todo")``."""
     run_dir = out / "runs" / job["name"]
     path = run_dir / "result.json"
     train_fp, eval_fp = _fingerprints(args, job)
@@ -765,6 +780,8 @@ def _run(job: dict, args: Args, out: Path) -> tuple[dict, str]:
     if old is not None and old.get("train_fp") == train_fp and (
             old.get("eval_fp") == eval_fp or "failed" in old):
         return old, "skipped"
+    if not work:
+        return None, "todo"
     facts = {**{k: job[k] for k in ("scenario", "algorithm", "model", "seed", "label")},
              "train_fp": train_fp, "eval_fp": eval_fp, "task_kwargs": job["task_kwargs"]}
     sb3 = job["algorithm"] == "sb3_ppo"
@@ -807,8 +824,9 @@ def _run(job: dict, args: Args, out: Path) -> tuple[dict, str]:
     return result, done
 
 
-def _analytic(scenario: str, args: Args, out: Path) -> tuple[dict, str]:
-    """``random`` and every applicable law at every n of the card (cached like a run)."""
+def _analytic(scenario: str, args: Args, out: Path, work: bool = True) -> tuple[dict | None, str]:
+    """``random`` and every applicable law at every n of the card (cached like a run; with
+    ``work=False``, ``(None, "todo")`` where it is not cached)."""
     from train.compare import applicable_baselines
 
     base = _train_kwargs(args, scenario)
@@ -819,6 +837,8 @@ def _analytic(scenario: str, args: Args, out: Path) -> tuple[dict, str]:
         old = json.loads(path.read_text())
         if old.get("fp") == fp:
             return old, "skipped"
+    if not work:
+        return None, "todo"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         laws = applicable_baselines(scenario, base)
@@ -965,7 +985,8 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
     total_eval = sum(r["eval_s"] for r in results) + sum(a["eval_s"] for a in analytic.values())
     md += ["", f"Total: training {total_train / 60:.1f} min, evaluation {total_eval / 60:.1f} min "
            f"(learned and analytic) over {len(results)} runs; this invocation took "
-           f"{invocation['wall_s'] / 60:.1f} min ({invocation['trained']} runs trained, "
+           f"{invocation['wall_s'] / 60:.1f} min with {invocation['workers']} worker "
+           f"process(es) ({invocation['trained']} runs trained, "
            f"{invocation['evaluated']} re-evaluated, {invocation['skipped']} skipped, "
            f"{invocation['failed']} failed).", ""]
     if invocation.get("pending"):
@@ -1193,15 +1214,28 @@ def _show_progress(args: Args) -> bool:
     return args.progress or sys.stderr.isatty()
 
 
+def _set_threads(threads: int) -> None:
+    """torch.set_num_threads (in this process, and in every worker when it starts)."""
+    import torch
+
+    if threads > 0:
+        torch.set_num_threads(threads)
+
+
+def _task(kind: str, item: Any, args: Args, out: Path) -> tuple[dict | None, str]:
+    """One unit of the card's work: ``("analytic", scenario)`` or ``("run", job)``."""
+    if kind == "analytic":
+        return _analytic(item, args, out)
+    return _run(item, args, out)
+
+
 def main(argv: list[str] | None = None) -> dict:
     args = _resolve(parse_args(Args, argv, description=__doc__.split("\n\n")[0]))
 
     # seeding block: every run seeds itself (BenchMARL: seed_everything(seed); SB3: seed=seed;
-    # evaluation: env.reset(seed=1000 + i)); torch threads are set once here
-    import torch
-
-    if args.torch_threads > 0:
-        torch.set_num_threads(args.torch_threads)
+    # evaluation: env.reset(seed=1000 + i)), in this process or in a worker alike; torch
+    # threads are set once per process
+    _set_threads(args.torch_threads)
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -1209,45 +1243,71 @@ def main(argv: list[str] | None = None) -> dict:
     scenarios = _list(args.scenarios)
     jobs = _jobs(args)
     counts = {"trained": 0, "evaluated": 0, "skipped": 0, "failed": 0}
+    if not args.train:
+        counts["pending"] = 0
     bar = None
     if _show_progress(args):
         from tqdm import tqdm
 
         bar = tqdm(total=len(scenarios) + len(jobs), desc="card", unit="run", file=sys.stderr)
     analytic: dict[str, dict] = {}
-    for sc in scenarios:
-        if bar is not None:
-            bar.set_postfix_str(f"{sc} analytic laws")
-        analytic[sc], done = _analytic(sc, args, out)
+    by_name: dict[str, dict] = {}
+    pending: list[str] = []
+
+    def record(kind: str, item: Any, result: dict | None, done: str) -> None:
         if bar is not None:
             bar.update()
-    results = []
-    pending = []
-    if not args.train:
-        counts["pending"] = 0
-    for job in jobs:
-        if bar is not None:
-            bar.set_postfix_str(job["name"])
-        result, done = _run(job, args, out)
+        if kind == "analytic":
+            analytic[item] = result
+            return
         counts[done] += 1
         if done == "pending":
-            pending.append(job["name"])
-            if bar is not None:
-                bar.update()
-            continue
-        results.append(result)
-        if bar is not None:
-            bar.update()
-        line = (f"{job['name']}: {done} ({result['train_s']:.0f} s training, "
+            pending.append(item["name"])
+            return
+        by_name[item["name"]] = result
+        line = (f"{item['name']}: {done} ({result['train_s']:.0f} s training, "
                 f"{result['eval_s']:.0f} s evaluation)")
         if done == "failed":
             line += f": {result['failed']}"
         if not args.quiet and (bar is None or done == "failed"):
             (bar.write if bar is not None else lambda t: print(t, file=sys.stderr))(line)
+
+    # what is finished (or, with --no-train, pending) is read here; the rest is the work
+    todo: list[tuple[str, Any]] = []
+    for kind, item in [("analytic", sc) for sc in scenarios] + [("run", j) for j in jobs]:
+        result, done = (_analytic(item, args, out, work=False) if kind == "analytic"
+                        else _run(item, args, out, work=False))
+        if done == "todo":
+            todo.append((kind, item))
+        else:
+            record(kind, item, result, done)
+    workers = _n_workers(args, len(todo))
+    if workers == 1:
+        for kind, item in todo:
+            if bar is not None:
+                bar.set_postfix_str(item if kind == "analytic" else item["name"])
+            record(kind, item, *_task(kind, item, args, out))
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        if bar is not None:
+            bar.set_postfix_str(f"{len(todo)} runs in {workers} worker processes")
+        # spawn: fresh interpreters (no forked torch/numba thread state)
+        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_set_threads, initargs=(args.torch_threads,))
+        try:
+            futures = {pool.submit(_task, kind, item, args, out): (kind, item)
+                       for kind, item in todo}
+            for fut in as_completed(futures):
+                record(*futures[fut], *fut.result())
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
     if bar is not None:
         bar.close()
+    results = [by_name[j["name"]] for j in jobs if j["name"] in by_name]
     _merge_marl_eval(out, [j["name"] for j in jobs])
-    invocation = {**counts, "wall_s": time.time() - t0, "pending": pending}
+    invocation = {**counts, "wall_s": time.time() - t0, "pending": pending, "workers": workers}
     card = _write_card(args, out, results, analytic, invocation, argv)
     invocation["wall_s"] = time.time() - t0
     if not args.quiet:
