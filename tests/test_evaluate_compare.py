@@ -41,6 +41,19 @@ def test_evaluate_round_trip_on_a_saved_model(tiny_model, tmp_path):
     assert by["local_aggregation"]["radius_final"] < by["random"]["radius_final"]
 
 
+def test_zero_policy_stands_still():
+    kw = {"n_agents": 5, "max_cycles": 20}
+    row = evaluate.run_episode("aggregation", evaluate.PolicySpec("zero"), 3, kw)
+    assert row["effort"] == 0.0
+    env = swarm_marl.parallel_env("aggregation", **kw)
+    obs, _ = env.reset(seed=3)
+    start = env.positions.copy()
+    act = evaluate.PolicySpec("zero").build(env, 3)
+    while env.agents:
+        obs, *_ = env.step(act(obs))
+    np.testing.assert_array_equal(env.positions, start)
+
+
 def test_same_seeds_give_same_starts_and_deterministic_metrics():
     spec = evaluate.PolicySpec("local_aggregation")
     a = evaluate.run_episode("aggregation", spec, 7, {"n_agents": 5, "max_cycles": 20})

@@ -54,7 +54,8 @@ __all__ = ["PolicySpec", "run_episode", "evaluate", "summarize", "markdown_table
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """A policy to evaluate: ``random``, a baseline name, or ``ppo:``/``sac:`` + a model path."""
+    """A policy to evaluate: ``random``, ``zero`` (every action 0: the robots stand still and a
+    rendezvous robot broadcasts 0), a baseline name, or ``ppo:``/``sac:`` + a model path."""
 
     spec: str
 
@@ -74,6 +75,10 @@ class PolicySpec:
                 return {a: rng.uniform(env.action_space(a).low, env.action_space(a).high
                                        ).astype(np.float32) for a in obs}
             return act
+        if self.spec == "zero":
+            def still(obs):
+                return {a: np.zeros(env.action_space(a).shape, np.float32) for a in obs}
+            return still
         if ":" in self.spec:
             return _model_policy(self.spec, env)
         import baselines
@@ -305,7 +310,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", default="aggregation")
     ap.add_argument("--policies", default="random,local_aggregation",
-                    help="comma list: random, baseline names, ppo:PATH, sac:PATH")
+                    help="comma list: random, zero (stand still), baseline names, ppo:PATH, sac:PATH")
     ap.add_argument("--seeds", default="5", help="N (0..N-1), A-B, or a comma list")
     ap.add_argument("--n-agents", type=int, default=10)
     ap.add_argument("--max-cycles", type=int, default=None, help="episode length (scenario default)")
