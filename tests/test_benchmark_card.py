@@ -54,15 +54,16 @@ def test_outputs_cover_every_cell(card):
             assert f"| {algo}/{model} |" in section, (sc, algo, model)
             for seed in SEEDS:
                 assert (sc, algo, model, seed) in runs
-        assert "| random |" in section
+        assert "| random |" in section and "| zero |" in section
         labels = {rec["policy"] for rec in data["scenarios"][sc]["summary"]}
-        assert {f"{a}/{m}" for a, m in CELLS} | {"random"} <= labels
+        assert {f"{a}/{m}" for a, m in CELLS} | {"random", "zero"} <= labels
+        assert data["scenarios"][sc]["best_law"] not in bm.REFERENCES
         assert data["scenarios"][sc]["best_law"] in data["scenarios"][sc]["laws"]
         for kind in ("curves", "trajectories", "scale"):
             png = out / "plots" / f"{sc}_{kind}.png"
             assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
     assert (out / "plots" / "aggregate_score.png").stat().st_size > 1000
-    assert set(data["aggregate"]["scores"]) == {f"{a}/{m}" for a, m in CELLS}
+    assert set(data["aggregate"]["scores"]) == {f"{a}/{m}" for a, m in CELLS} | {"zero"}
     assert "## Budget" in md and "## Aggregate score" in md and "## Scale generalization" in md
     assert f"Training seeds {', '.join(map(str, SEEDS))};" in md
     # the summary: one row per policy, one column per scenario, the tables' numbers

@@ -1,7 +1,7 @@
 """The benchmark card: BenchMARL's MAPPO, IPPO and MASAC, each with an MLP and a GNN policy, and
 SB3 PPO, on every scenario, evaluated on the same seeded episodes as the thesis' analytic laws.
 
-    python -m train.benchmark                          # the whole card (about 3 h on 2 cores)
+    python -m train.benchmark                          # the whole card (results/card: 158 min, 2 cores)
     python -m train.benchmark --quick --out /tmp/card  # every cell on a tiny budget (~1-2 min)
     python -m train.benchmark --scenarios aggregation,obstacles --algorithms mappo,masac \\
         --models gnn --seeds 5 --frames 300000
@@ -59,18 +59,18 @@ kept except where a 2-core CPU budget or learning at all needs otherwise (all ar
   default budget);
 * one torch thread per run.
 
-The default ``--frames 130000`` should take about 3 hours on 2 cores when the card runs as three
-processes (``--scenarios rendezvous``, ``--scenarios aggregation,obstacles`` and
-``--scenarios path_following`` into the same ``--out``, then one plain run that trains nothing
-and writes the card): the first 68 of its 84 runs took 123 min that way here (estimate for
-the other 16: 50 min). The evaluation costs about 10 s per learned run (10
-episodes at n = 10, 5 each at 30 and 100) and 10-60 s per scenario for the laws. ``card.md``
-reports the wall time each run took, and the total.
+Runs train in ``--jobs`` worker processes (default: one per CPU core), each with
+``--torch-threads`` threads (default 1). The default ``--frames 130000`` card took 158 min of
+wall time on 2 cores here, in two sittings (68 runs as three processes, then 16 as two); its
+runs' own timers sum to 385 min of training and 18 min of evaluation. The evaluation costs
+about 10 s per learned run (10 episodes at n = 10, 5 each at 30 and 100) and 10-60 s per
+scenario for the laws. ``card.md`` reports the wall time each run took, and the total.
 
 Evaluation on the same footing as the analytic laws
 ---------------------------------------------------
 Every trained policy, every analytic law applicable to the scenario
-(:func:`train.compare.applicable_baselines`) and ``random`` play the same seeded episodes
+(:func:`train.compare.applicable_baselines`), ``random`` and ``zero`` (:data:`REFERENCES`) play
+the same seeded episodes
 (seeds 1000, 1001, ...: ``env.reset(seed=s)`` draws the same start for all of them) of the
 PettingZoo env through :func:`train.evaluate.evaluate`, so every number comes from the same
 metric definitions (return; swarm radius, collisions, connectivity; minimum clearance and
@@ -85,7 +85,8 @@ of the start positions: they are the same for every policy on a seed.
 
 The tables give mean ± 95 % CI (Student t, :func:`train.evaluate.summarize`): over training seeds
 for the learned rows (each seed's value is its mean over the evaluation episodes; the
-``episodes`` column then counts seeds), over the evaluation episodes for the laws and ``random``.
+``episodes`` column then counts seeds), over the evaluation episodes for the laws, ``random``
+and ``zero``.
 The learning curves are BenchMARL's own evaluations during training (its ``create_json``
 output: ``--curve-episodes`` unseeded episodes, deterministic actions); SB3's curve is its
 training episodes' return (``rollout/ep_rew_mean``, stochastic actions).
@@ -109,6 +110,8 @@ Per task, a run's mean evaluation return is normalised to ``(R - R_random) / (R_
 R_random)``: 0 is ``random``, 1 the best analytic law on that task (both on the same seeded
 episodes). The aggregate of an algorithm × model is the mean over tasks of its mean over seeds;
 its 95 % interval is a stratified bootstrap (2000 resamples of the seeds within each task, numpy).
+``zero`` (every action 0: the swarm stands still where it starts) has a row too, resampled over
+its episodes: the level a policy that learned not to move gets.
 BenchMARL's ``benchmarl.eval_results`` is not used: it needs ``marl_eval``, which is not a
 dependency of the project.
 
@@ -176,6 +179,9 @@ __all__ = ["Args", "BenchmarlPolicy", "QUICK", "main", "scale_reason"]
 ALGORITHMS = ("mappo", "ippo", "masac", "sb3_ppo")
 MODELS = ("mlp", "gnn")
 SCENARIOS = ("aggregation", "obstacles", "path_following", "rendezvous")
+#: the reference policies evaluated beside the laws: ``random`` (uniform actions; 0 of the
+#: aggregate score) and ``zero`` (every action 0: the swarm stands still where it starts)
+REFERENCES = ("random", "zero")
 #: first evaluation seed (train.compare's convention); episode i of every policy uses 1000 + i
 EVAL_SEED0 = 1000
 #: table columns, in order (those a scenario does not report are dropped)
@@ -319,7 +325,7 @@ def _resolve(args: Args) -> Args:
 def _n_workers(args: Args, todo: int) -> int:
     """Worker processes for ``todo`` pending tasks: ``--jobs`` (0: the CPU cores), at most one
     per task."""
-    jobs = args.jobs or os.cpu_count() or 1
+    jobs = args.jobs or _cpus()
     return max(1, min(jobs, todo))
 
 
@@ -825,14 +831,15 @@ def _run(job: dict, args: Args, out: Path, work: bool = True) -> tuple[dict | No
 
 
 def _analytic(scenario: str, args: Args, out: Path, work: bool = True) -> tuple[dict | None, str]:
-    """``random`` and every applicable law at every n of the card (cached like a run; with
+    """:data:`REFERENCES` and every applicable law at every n of the card (cached like a run; with
     ``work=False``, ``(None, "todo")`` where it is not cached)."""
     from train.compare import applicable_baselines
 
     base = _train_kwargs(args, scenario)
     path = out / "runs" / f"{scenario}__analytic" / "result.json"
-    fp = {"task_kwargs": base, **_fingerprints(args, {"scenario": scenario, "algorithm": "analytic",
-                                                      "model": "-", "seed": -1})[1]}
+    fp = {"task_kwargs": base, "references": list(REFERENCES),
+          **_fingerprints(args, {"scenario": scenario, "algorithm": "analytic", "model": "-",
+                                 "seed": -1})[1]}
     if path.exists():
         old = json.loads(path.read_text())
         if old.get("fp") == fp:
@@ -844,7 +851,7 @@ def _analytic(scenario: str, args: Args, out: Path, work: bool = True) -> tuple[
         laws = applicable_baselines(scenario, base)
     t0 = time.time()
     policies = {}
-    for name in ["random", *laws]:
+    for name in [*REFERENCES, *laws]:
         policies[name] = _evaluate_all(scenario, PolicySpec(name), base, args, learned=False)
     result = {"scenario": scenario, "laws": laws, "policies": policies, "fp": fp,
               "eval_s": time.time() - t0}
@@ -916,8 +923,8 @@ def _summary_tables(card: dict, scenarios: list[str], labels: list[str], ns: lis
     head = "| policy | " + " | ".join(scenarios) + " |"
     rule = "|---|" + "---:|" * len(scenarios)
     lines = ["## Summary", "",
-             f"Mean episode return ± 95 % CI at n = {n0} (learned: over training seeds; laws and "
-             "random: over episodes; – : not applicable or not run). Best analytic law per "
+             f"Mean episode return ± 95 % CI at n = {n0} (learned: over training seeds; laws, "
+             "random and zero: over episodes; – : not applicable or not run). Best analytic law per "
              "scenario: " + ", ".join(f"{sc} **{card['scenarios'][sc]['best_law']}**"
                                       for sc in scenarios) + ".", "", head, rule]
     for pol in policies:
@@ -1017,14 +1024,14 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
         summary = summarize(rows)
         table = markdown_table(summary, metrics=_columns(summary, COLUMNS))
         ref = {rec["policy"]: rec["return"] for rec in summary if rec["policy"] not in labels}
-        laws = {k: v for k, v in ref.items() if k != "random"}
+        laws = {k: v for k, v in ref.items() if k not in REFERENCES}
         best = max(laws, key=laws.get) if laws else None
-        # normalised scores per run
+        # normalised scores per run (and per episode of the stand-still reference)
         scores: dict[str, list[float]] = {}
         denom = (laws[best] - ref["random"]) if best else 0.0
         if best and abs(denom) > 1e-9:
             for rec in rows:
-                if rec["policy"] in labels:
+                if rec["policy"] in labels or rec["policy"] == "zero":
                     scores.setdefault(rec["policy"], []).append(
                         (rec["return"] - ref["random"]) / denom)
             per_task[sc] = scores
@@ -1045,14 +1052,15 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
                                             an["policies"].items()}}
 
     # aggregate score --------------------------------------------------------------------------
-    agg = _aggregate(per_task, labels, np.random.default_rng(0))
+    agg = _aggregate(per_task, [*labels, "zero"], np.random.default_rng(0))
     card["aggregate"] = {"tasks": list(per_task), "scores": agg,
                          "definition": "mean over tasks of the per-seed mean of (R - R_random) / "
                                        "(R_best_law - R_random); stratified bootstrap 95 % "
                                        f"interval ({BOOTSTRAP} resamples of the seeds per task)"}
     md += ["## Aggregate score", "",
            f"Normalised return per task (0: random, 1: the task's best analytic law), mean over "
-           f"the tasks {list(per_task)}; [low, high] is the stratified bootstrap 95 % interval.",
+           f"the tasks {list(per_task)}; [low, high] is the stratified bootstrap 95 % interval "
+           "(over training seeds; for `zero`, the swarm standing still, over its episodes).",
            "", "| algorithm/model | score | 95 % interval | " +
            " | ".join(per_task) + " |", "|---|---:|---:|" + "---:|" * len(per_task)]
     for label, s in agg.items():
@@ -1162,8 +1170,6 @@ def _laws(out: Path, scenario: str) -> list[str]:
 
 
 def _cpus() -> int:
-    import os
-
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 

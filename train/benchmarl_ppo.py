@@ -4,9 +4,10 @@
 (torchrl's ``ClipPPOLoss(normalize_advantage=True)``: each minibatch's advantages are
 standardised before the clipped objective, as SB3's PPO does). BenchMARL 1.5 builds the loss
 with ``normalize_advantage=False``; MAPPO then stays at the level of ``random`` on
-``aggregation`` (the measurement is in :mod:`train.benchmark`'s docstring). The classes keep BenchMARL's names (``Mappo``, ``Ippo``) so that run
-folders and marl-eval JSON name the algorithm as BenchMARL does, and live at module level so
-that BenchMARL can pickle the experiment's config.
+``aggregation`` (the measurement is in :mod:`train.benchmark`'s docstring). The classes keep
+BenchMARL's names (``Mappo``, ``Ippo``) so that run folders and marl-eval JSON name the
+algorithm as BenchMARL does, and live at module level so that BenchMARL can pickle the
+experiment's config.
 """
 
 from __future__ import annotations

@@ -85,9 +85,9 @@ def curves(path: Path, scenario: str, runs: dict[str, list[tuple[np.ndarray, np.
             ax.fill_between(x0, mean - half, mean + half, color=colors[label], alpha=0.15, lw=0)
     styles = ["--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1))]
     for i, (name, value) in enumerate(references.items()):
-        ax.axhline(value, color="0.2" if name != "random" else "0.6", lw=0.9,
-                   ls=styles[i % len(styles)], label=f"{name} (analytic)" if name != "random"
-                   else "random")
+        reference = name in ("random", "zero")  # not laws: uniform actions, standing still
+        ax.axhline(value, color="0.6" if reference else "0.2", lw=0.9,
+                   ls=styles[i % len(styles)], label=name if reference else f"{name} (analytic)")
     ax.set_xlabel("frames (swarm-steps of training)")
     ax.set_ylabel("evaluation return per robot")
     ax.set_title(f"{scenario}: sample efficiency", fontsize=9)
@@ -118,7 +118,8 @@ def aggregate(path: Path, scores: dict[str, dict]) -> Path:
     ax.set_yticks(y, labels, fontsize=7)
     ax.invert_yaxis()
     ax.set_xlabel("normalised return (0: random, 1: best analytic law), mean over tasks")
-    ax.set_title("aggregate score (bootstrap 95 % interval over training seeds)", fontsize=9)
+    ax.set_title("aggregate score (bootstrap 95 % interval over training seeds; zero: over "
+                 "episodes)", fontsize=9)
     ax.tick_params(labelsize=7)
     ax.legend(fontsize=7, loc="lower right")
     return _save(fig, path)
