@@ -1,0 +1,60 @@
+"""The committed benchmark card (results/card): its numbers are what its committed runs give, and
+the README's card tables are its tables."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("benchmarl")
+
+from train import benchmark as bm  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+CARD = ROOT / "results" / "card"
+SECTIONS = ("## Summary", "## Results at n", "## Aggregate score", "## Scale generalization")
+
+pytestmark = pytest.mark.skipif(not (CARD / "card.json").exists(), reason="no committed card")
+
+
+def _section(md: str, head: str) -> str:
+    body = md.split(head, 1)[1]
+    later = [h for h in SECTIONS if h != head and h in body]
+    return min((body.split(h, 1)[0] for h in later), key=len) if later else body
+
+
+def test_the_committed_card_is_complete():
+    data = json.loads((CARD / "card.json").read_text())
+    assert not data.get("pending_runs")
+    runs = data["runs"]
+    assert len(runs) == len(bm.SCENARIOS) * (3 * len(bm.MODELS) + 1) * 3
+    for sc in bm.SCENARIOS:
+        for rec in data["scenarios"][sc]["summary"]:
+            if "/" in rec["policy"]:  # a learned cell: three training seeds
+                assert rec["episodes"] == 3, (sc, rec["policy"])
+
+
+def test_the_card_is_rewritten_identically_from_its_runs(tmp_path):
+    copy = tmp_path / "card"
+    shutil.copytree(CARD, copy)
+    res = bm.main(["--no-train", "--out", str(copy), "--quiet", "--jobs", "1"])
+    assert res["counts"]["pending"] == 0 and res["counts"]["trained"] == 0
+    assert res["counts"]["skipped"] == len(json.loads((CARD / "card.json").read_text())["runs"])
+    new, old = (copy / "card.md").read_text(), (CARD / "card.md").read_text()
+    for head in SECTIONS:
+        assert _section(new, head) == _section(old, head), head
+
+
+def test_the_readme_shows_the_committed_summary():
+    readme = (ROOT / "README.md").read_text()
+    summary = _section((CARD / "card.md").read_text(), "## Summary")
+    tables = [block for block in summary.split("\n\n") if block.startswith("| policy |")]
+    assert len(tables) == 2
+    for table in tables:
+        assert table.strip() in readme
+    agg = _section((CARD / "card.md").read_text(), "## Aggregate score")
+    table = next(b for b in agg.split("\n\n") if b.startswith("| algorithm/model |"))
+    assert table.strip() in readme
