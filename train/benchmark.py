@@ -112,8 +112,11 @@ episodes). The aggregate of an algorithm × model is the mean over tasks of its 
 its 95 % interval is a stratified bootstrap (2000 resamples of the seeds within each task, numpy).
 ``zero`` (every action 0: the swarm stands still where it starts) has a row too, resampled over
 its episodes: the level a policy that learned not to move gets.
-BenchMARL's ``benchmarl.eval_results`` is not used: it needs ``marl_eval``, which is not a
-dependency of the project.
+BenchMARL's ``benchmarl.eval_results`` is not used: it needs ``id-marl-eval``, which pins
+``pandas==1.4.4`` (no wheel for Python 3.11; its source build fails here), and ``rliable`` 1.2,
+the interval library under it, fails to import beside pandas 3 (its ``arch`` 7.2 dependency
+raises a ``TypeError`` at import). The marl-eval JSON files are written all the same, for
+marl-eval where it installs.
 
 Outputs (under ``--out``, default ``results/card``)
 ---------------------------------------------------
