@@ -11,10 +11,12 @@ what it is made of, each timed alone on the same env (median of repeats, per rol
 * ``reset``: one full reset, divided by T (``rollout`` resets first);
 * ``stack``: stacking T steps' TensorDicts into the rollout's ``[B, T]`` result.
 
-The rest of the rollout (``rollout - sum``) is what the parts do not show alone, mostly fresh
-memory: the rollout keeps every step's tensors, so each step's outputs land on pages the
-process has not touched yet. TorchRL's ``VmasEnv("flocking")`` rollout at the same (B, N, T)
-is timed in the same run (skipped when VMAS is not installed).
+The rest (``rollout - sum``) is what the parts do not show when timed alone: the rollout's own
+loop (``td.update(policy(td))`` each step, the list of kept steps) and the caches the parts
+share when they run interleaved. (Recycling the observation arrays, so that a rollout's steps
+do not land on fresh memory, did not change the rollout's time in a before/after comparison.)
+TorchRL's ``VmasEnv("flocking")`` rollout at the same (B, N, T) is timed in the same run
+(skipped when VMAS is not installed).
 
     python -m benchmarks.torchrl_rollout [--b 256] [--n 10] [--t 50] [--repeats 7]
 """
