@@ -152,7 +152,8 @@ def test_runs_in_this_process_reproduce_the_workers_runs(card, tmp_path):
 def test_jobs_must_not_be_negative():
     with pytest.raises(ValueError, match="--jobs must be >= 0"):
         bm._resolve(bm.Args(jobs=-1))
-    assert bm._n_workers(bm.Args(jobs=0), 100) >= 1
+    assert 1 <= bm._n_workers(bm.Args(jobs=0), 100) <= bm._cpus()
+    assert bm._n_workers(bm.Args(jobs=0), 100) == bm._default_jobs()
     assert bm._n_workers(bm.Args(jobs=4), 3) == 3
     assert bm._n_workers(bm.Args(jobs=4), 0) == 1
 

@@ -279,8 +279,10 @@ class Args:
     """torch.set_num_threads of every run (one is fastest for these small networks on a shared
     CPU)"""
     jobs: int = 0
-    """runs trained at once, each in its own worker process (0: one per CPU core; 1: one after
-    the other in this process). Every run seeds itself, so the results do not depend on it"""
+    """runs trained at once, each in its own worker process (0: one per CPU core, at most one
+    per 5 GiB of memory: a MASAC run on rendezvous keeps about 4 GB of replay memory; 1: one
+    after the other in this process). Every run seeds itself, so the results do not depend on
+    it"""
     quick: bool = False
     """tiny budget for a smoke test: every option left at its default takes its QUICK value"""
     progress: bool = False
@@ -325,10 +327,24 @@ def _resolve(args: Args) -> Args:
     return args
 
 
+#: memory per worker that --jobs 0 plans for: a MASAC run on rendezvous keeps a replay memory
+#: of about 4 GB at the default budget
+WORKER_MEMORY = 5 << 30
+
+
+def _default_jobs() -> int:
+    """One worker per CPU core, at most one per :data:`WORKER_MEMORY` of physical memory."""
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):  # no sysconf (Windows): cores only
+        return _cpus()
+    return max(1, min(_cpus(), memory // WORKER_MEMORY))
+
+
 def _n_workers(args: Args, todo: int) -> int:
-    """Worker processes for ``todo`` pending tasks: ``--jobs`` (0: the CPU cores), at most one
-    per task."""
-    jobs = args.jobs or _cpus()
+    """Worker processes for ``todo`` pending tasks: ``--jobs`` (0: :func:`_default_jobs`), at
+    most one per task."""
+    jobs = args.jobs or _default_jobs()
     return max(1, min(jobs, todo))
 
 
