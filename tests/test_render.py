@@ -44,6 +44,29 @@ def test_rgb_array_frames(name):
     env.close()  # idempotent
 
 
+def test_unicycle_frames_show_the_headings():
+    """Same positions, zero velocity, other headings: the frame differs (the heading ticks)."""
+    pos = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [0.5, 0.5]])
+    frames = []
+    for theta in (0.0, np.pi / 2):
+        env = swarm_marl.parallel_env("aggregation", dynamics="unicycle", render_mode="rgb_array",
+                                      **SMALL)
+        env.reset(seed=0, options={"initial_positions": pos,
+                                   "initial_headings": np.full(5, theta)})
+        frames.append(env.render())
+        env.close()
+    assert frames[0].shape == frames[1].shape
+    assert not np.array_equal(frames[0], frames[1])
+    # the single integrator has no headings to draw: the same start gives the same frame
+    same = []
+    for _ in range(2):
+        env = swarm_marl.parallel_env("aggregation", render_mode="rgb_array", **SMALL)
+        env.reset(seed=0, options={"initial_positions": pos})
+        same.append(env.render())
+        env.close()
+    assert np.array_equal(same[0], same[1])
+
+
 def test_rgb_array_in_3d_draws_the_xy_projection():
     env = swarm_marl.parallel_env("aggregation", dim=3, render_mode="rgb_array", **SMALL)
     env.reset(seed=0)

@@ -9,7 +9,8 @@ from swarm_marl.render import require_matplotlib
 __all__ = ["SwarmRenderer", "draw_swarm", "draw_trajectories"]
 
 
-def draw_swarm(ax, pos, vel, adj, *, max_speed=1.0, obstacles=None, overlay=None, title=None):
+def draw_swarm(ax, pos, vel, adj, *, max_speed=1.0, obstacles=None, overlay=None, title=None,
+               headings=None, heading_length=0.3):
     """Draw one swarm (2-D, or the x-y projection of 3-D) on a matplotlib axes.
 
     Args:
@@ -20,6 +21,10 @@ def draw_swarm(ax, pos, vel, adj, *, max_speed=1.0, obstacles=None, overlay=None
         obstacles: optional :class:`~swarm_marl.core.ObstacleSet` (shared layout) to draw.
         overlay: optional callable ``overlay(ax)`` for scenario-specific drawing (goal, path).
         title: optional title.
+        headings: optional ``(n,)`` unicycle headings θ (radians): each robot gets a black tick
+            of ``heading_length`` along ``(cos θ, sin θ)`` (a stopped unicycle still shows where
+            it faces; the red arrows are the velocities).
+        heading_length: length of the heading ticks, in world units.
     """
     from matplotlib.collections import LineCollection
     from matplotlib.patches import Circle, Rectangle
@@ -44,6 +49,11 @@ def draw_swarm(ax, pos, vel, adj, *, max_speed=1.0, obstacles=None, overlay=None
     if overlay is not None:
         overlay(ax)
     ax.scatter(p[:, 0], p[:, 1], s=30, c="tab:blue", zorder=3, edgecolors="k", linewidths=0.4)
+    if headings is not None and len(p):
+        theta = np.asarray(headings, dtype=float).reshape(-1)
+        tips = p + heading_length * np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+        ax.add_collection(LineCollection(np.stack([p, tips], axis=1), colors="k",
+                                         linewidths=1.2, zorder=5))
     v = vel[:, :2]
     ax.quiver(p[:, 0], p[:, 1], v[:, 0], v[:, 1], angles="xy", scale_units="xy",
               scale=max(max_speed, 1e-9) * 2.0, color="tab:red", width=0.004, zorder=4)
@@ -113,13 +123,16 @@ class SwarmRenderer:
         obstacles = getattr(sc, "obstacles_for", None)
         obstacles = obstacles(state, index) if obstacles else None
         overlay = getattr(sc, "render_overlay", None)
-        draw_swarm(ax, pos[alive], vel[alive], adj[np.ix_(alive, alive)], max_speed=sc.params.max_speed,
-                   obstacles=obstacles, overlay=(lambda a: overlay(a, state, index)) if overlay else None,
-                   title=f"{sc.name}  t={int(state.t[index])}  n={int(alive.sum())}")
         # frame: the swarm plus a margin of one visibility radius
         lo = pos[alive, :2].min(axis=0) - sc.params.visibility_radius * 0.5 if alive.any() else -np.ones(2)
         hi = pos[alive, :2].max(axis=0) + sc.params.visibility_radius * 0.5 if alive.any() else np.ones(2)
         span = max(float((hi - lo).max()), 1e-6)
+        heading = getattr(state, "heading", None)
+        draw_swarm(ax, pos[alive], vel[alive], adj[np.ix_(alive, alive)], max_speed=sc.params.max_speed,
+                   obstacles=obstacles, overlay=(lambda a: overlay(a, state, index)) if overlay else None,
+                   title=f"{sc.name}  t={int(state.t[index])}  n={int(alive.sum())}",
+                   headings=None if heading is None else heading[index][alive],
+                   heading_length=0.05 * span)
         mid = (lo + hi) / 2
         ax.set_xlim(mid[0] - span / 2, mid[0] + span / 2)
         ax.set_ylim(mid[1] - span / 2, mid[1] + span / 2)
