@@ -175,16 +175,16 @@ import numpy as np
 import swarm_marl
 from train.common import atomic_write_json, parse_args
 from train.common_io import atomic_write, atomic_write_text
-from train.evaluate import PolicySpec, evaluate, markdown_table, summarize
+from train.evaluate import REFERENCE_POLICIES, PolicySpec, evaluate, markdown_table, summarize
 
 __all__ = ["Args", "BenchmarlPolicy", "QUICK", "main", "scale_reason"]
 
 ALGORITHMS = ("mappo", "ippo", "masac", "sb3_ppo")
 MODELS = ("mlp", "gnn")
 SCENARIOS = ("aggregation", "obstacles", "path_following", "rendezvous")
-#: the reference policies evaluated beside the laws: ``random`` (uniform actions; 0 of the
-#: aggregate score) and ``zero`` (every action 0: the swarm stands still where it starts)
-REFERENCES = ("random", "zero")
+#: the reference policies evaluated beside the laws (train.evaluate's): ``random`` (uniform
+#: actions; 0 of the aggregate score) and ``zero`` (the swarm stands still where it starts)
+REFERENCES = REFERENCE_POLICIES
 #: first evaluation seed (train.compare's convention); episode i of every policy uses 1000 + i
 EVAL_SEED0 = 1000
 #: table columns, in order (those a scenario does not report are dropped)
@@ -1247,11 +1247,13 @@ def _set_threads(threads: int) -> None:
         torch.set_num_threads(threads)
 
 
-def _task(kind: str, item: Any, args: Args, out: Path) -> tuple[dict | None, str]:
-    """One unit of the card's work: ``("analytic", scenario)`` or ``("run", job)``."""
+def _task(kind: str, item: Any, args: Args, out: Path, work: bool = True
+          ) -> tuple[dict | None, str]:
+    """One unit of the card's work: ``("analytic", scenario)`` or ``("run", job)`` (``work``:
+    as :func:`_run`'s)."""
     if kind == "analytic":
-        return _analytic(item, args, out)
-    return _run(item, args, out)
+        return _analytic(item, args, out, work)
+    return _run(item, args, out, work)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -1300,8 +1302,7 @@ def main(argv: list[str] | None = None) -> dict:
     # what is finished (or, with --no-train, pending) is read here; the rest is the work
     todo: list[tuple[str, Any]] = []
     for kind, item in [("analytic", sc) for sc in scenarios] + [("run", j) for j in jobs]:
-        result, done = (_analytic(item, args, out, work=False) if kind == "analytic"
-                        else _run(item, args, out, work=False))
+        result, done = _task(kind, item, args, out, work=False)
         if done == "todo":
             todo.append((kind, item))
         else:

@@ -20,6 +20,7 @@ import numpy as np
 
 from swarm_marl.render.frame import draw_trajectories
 from train.common_io import atomic_write
+from train.evaluate import REFERENCE_POLICIES
 
 __all__ = ["curves", "aggregate", "trajectories", "scale", "ci95"]
 
@@ -85,7 +86,7 @@ def curves(path: Path, scenario: str, runs: dict[str, list[tuple[np.ndarray, np.
             ax.fill_between(x0, mean - half, mean + half, color=colors[label], alpha=0.15, lw=0)
     styles = ["--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1))]
     for i, (name, value) in enumerate(references.items()):
-        reference = name in ("random", "zero")  # not laws: uniform actions, standing still
+        reference = name in REFERENCE_POLICIES  # not laws: uniform actions, standing still
         ax.axhline(value, color="0.6" if reference else "0.2", lw=0.9,
                    ls=styles[i % len(styles)], label=name if reference else f"{name} (analytic)")
     ax.set_xlabel("frames (swarm-steps of training)")

@@ -49,7 +49,13 @@ import numpy as np
 import swarm_marl
 from train.common_io import atomic_write_text
 
-__all__ = ["PolicySpec", "run_episode", "evaluate", "summarize", "markdown_table", "main"]
+__all__ = ["REFERENCE_POLICIES", "PolicySpec", "run_episode", "evaluate", "summarize",
+           "markdown_table", "main"]
+
+
+#: the policies that are references, not laws: ``random`` (uniform actions) and ``zero`` (every
+#: action 0: the swarm stands still where it starts)
+REFERENCE_POLICIES = ("random", "zero")
 
 
 @dataclass(frozen=True)
