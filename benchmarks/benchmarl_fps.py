@@ -22,6 +22,8 @@ import os
 import sys
 import tempfile
 
+from train.common_io import atomic_write_text
+
 
 def run(task, frames: int, iterations: int, envs: int, seed: int = 0,
         minibatch_iters: int | None = None, minibatch_size: int | None = None) -> dict:
@@ -104,8 +106,7 @@ def main(argv: list[str] | None = None) -> dict:
           f"collection {ours['collection_fps'] / peer['collection_fps']:.2f}x")
     out = {"swarm_marl": ours, "vmas": peer, "args": vars(args)}
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=1)
+        atomic_write_text(args.json, json.dumps(out, indent=1))
     return out
 
 

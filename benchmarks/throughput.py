@@ -42,6 +42,8 @@ import tracemalloc
 
 import numpy as np
 
+from train.common_io import atomic_write_text
+
 PARALLEL_N = (3, 10, 30, 100, 1000)
 MPE_N = (3, 10, 30)
 BATCHED = ((32, 10), (256, 10), (256, 50), (2048, 10))
@@ -397,8 +399,7 @@ def main(argv: list[str] | None = None) -> dict:
           f"numpy {info['numpy']}")
     print(table(results))
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"info": info, "results": results}, f, indent=1)
+        atomic_write_text(args.json, json.dumps({"info": info, "results": results}, indent=1))
     return {"info": info, "results": results}
 
 

@@ -28,6 +28,8 @@ import json
 import os
 import time
 
+from train.common_io import atomic_write_text
+
 
 def _median_s(fn, repeats: int) -> float:
     fn()  # warm-up
@@ -102,8 +104,7 @@ def main(argv: list[str] | None = None) -> dict:
     else:
         print()
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=1)
+        atomic_write_text(args.json, json.dumps(out, indent=1))
     return out
 
 

@@ -1,5 +1,6 @@
 """The benchmark scripts run and report what they say (tiny sizes; speed is never asserted)."""
 
+import json
 import math
 
 import pytest
@@ -9,8 +10,11 @@ pytest.importorskip("torchrl")
 from benchmarks import torchrl_rollout  # noqa: E402
 
 
-def test_torchrl_rollout_breakdown_adds_up(capsys):
-    out = torchrl_rollout.main(["--b", "4", "--n", "3", "--t", "5", "--repeats", "3", "--no-vmas"])
+def test_torchrl_rollout_breakdown_adds_up(capsys, tmp_path):
+    path = tmp_path / "breakdown.json"
+    out = torchrl_rollout.main(["--b", "4", "--n", "3", "--t", "5", "--repeats", "3", "--no-vmas",
+                                "--json", str(path)])
+    assert json.loads(path.read_text()) == out
     ms = out["ms_per_step"]
     assert set(ms) == {"rollout", "engine", "env_step", "rand_action", "reset", "stack", "rest"}
     assert all(math.isfinite(v) for v in ms.values())
