@@ -251,6 +251,53 @@ def test_impossible_connected_start_raises_clearly():
     assert np.abs(state.pos).max() <= 100.0
 
 
+def _assert_states_equal(a: SwarmState, b: SwarmState) -> None:
+    for f in ("pos", "vel", "alive", "t"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    assert a.extras.keys() == b.extras.keys()
+    for key in a.extras:
+        x, y = a.extras[key], b.extras[key]
+        if isinstance(x, Mapping):
+            assert x.keys() == y.keys(), key
+            for sub in x:
+                np.testing.assert_array_equal(x[sub], y[sub], err_msg=f"{key}/{sub}")
+        else:
+            np.testing.assert_array_equal(x, y, err_msg=key)
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("dynamics", ["single_integrator", "unicycle"])
+def test_initial_states_equal_one_initial_state_per_swarm(name, dynamics):
+    """The engine's reset draws every swarm's start with ``initial_states``: each swarm gets
+    exactly the state ``initial_state(its generator, 1, its options)`` gives, batched or not."""
+    sc = make_scenario(name, n_agents=8, dynamics=dynamics)
+    given = sc.initial_state(np.random.default_rng(99), 1).pos[0]
+    options = [None, {}, {"initial_positions": given}, None, None]
+    seeds = np.random.SeedSequence(7).spawn(len(options))
+    batched = sc.initial_states([np.random.default_rng(s) for s in seeds], options)
+    for s, o, got in zip(seeds, options, batched):
+        _assert_states_equal(got, sc.initial_state(np.random.default_rng(s), 1, o))
+    np.testing.assert_array_equal(batched[2].pos[0], given)
+
+
+def test_batched_connected_start_resamples_each_swarm_from_its_own_generator():
+    # a wide start: about 60 % of first draws are disconnected, so the batched resampling runs
+    sc = make_scenario("aggregation", n_agents=8, init_spread=3.5, max_init_tries=500)
+    seeds = np.random.SeedSequence(3).spawn(16)
+    batched = sc.initial_states([np.random.default_rng(s) for s in seeds], [None] * 16)
+    first = np.stack([np.random.default_rng(s).uniform(-3.5, 3.5, (8, 2)) for s in seeds])
+    redrawn = [not np.array_equal(st.pos[0], f) for st, f in zip(batched, first)]
+    assert 0 < sum(redrawn) < 16  # some kept their first draw, some were drawn again
+    for s, got in zip(seeds, batched):
+        _assert_states_equal(got, sc.initial_state(np.random.default_rng(s), 1))
+        adj = proximity_adjacency(pairwise_distances(got.pos), sc.params.visibility_radius)
+        assert connected_components(adj)[0][0] == 1
+    tight = make_scenario("aggregation", n_agents=10, visibility_radius=0.1, init_spread=100.0,
+                          max_init_tries=3)
+    with pytest.raises(ValueError, match="max_init_tries"):
+        tight.initial_states([np.random.default_rng(0), np.random.default_rng(1)], [None, None])
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_initial_positions_are_honoured(name, rng):
     sc = make_scenario(name, n_agents=N)

@@ -363,11 +363,13 @@ class BatchedSwarmEnv:
     def _reset_swarms(self, idx: np.ndarray, options) -> np.ndarray:
         per_swarm = self._split_options(options)
         sc, lay = self.scenario, self.scenario.layout
-        # one generator per swarm: the starts are drawn in a loop over the swarms being reset
-        # (at reset time only); their graph and observations are then one batched call, unless
-        # sensing noise must draw from each swarm's own generator too
+        # one generator per swarm: each start is drawn from its swarm's generator
+        # (Scenario.initial_states; the base connected start checks all the swarms at once);
+        # their graph and observations are then one batched call, unless sensing noise must
+        # draw from each swarm's own generator too
         if sc.faults.exact_sensing:
-            sub = concat_states([sc.initial_state(self._rngs[b], 1, per_swarm(b)) for b in idx])
+            sub = concat_states(sc.initial_states([self._rngs[b] for b in idx],
+                                                  [per_swarm(b) for b in idx]))
             graph = sc.perceive(sub)
             obs = lay.flatten(sc.observe(sub, graph))
         else:

@@ -44,7 +44,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Mapping
+from typing import Any, ClassVar, Mapping, Sequence
 
 import numpy as np
 
@@ -549,6 +549,32 @@ class Scenario:
         unicycle, ``options["initial_headings"]`` (``(n,)`` or ``(batch, n)``, radians) fixes
         the headings; otherwise they are uniform in ``[-π, π)``, drawn after everything else.
         """
+        return self._initial_state(rng, batch, options, None)
+
+    def initial_states(self, rngs: Sequence[np.random.Generator],
+                       options: Sequence[Mapping[str, Any] | None]) -> list[SwarmState]:
+        """One starting state per swarm: swarm ``b`` drawn from ``rngs[b]`` with ``options[b]``,
+        exactly ``initial_state(rngs[b], 1, options[b])`` for each ``b`` (the same draws from
+        each generator, in the same order).
+
+        Where a scenario keeps the base start (it overrides neither :meth:`initial_state` nor
+        :meth:`sample_positions`), the connected-start resampling runs over all the swarms at
+        once: one proximity check of every swarm per try instead of one call per swarm.
+        """
+        cls = type(self)
+        if (len(rngs) < 2 or cls.initial_state is not Scenario.initial_state
+                or cls.sample_positions is not Scenario.sample_positions):
+            return [self.initial_state(r, 1, o) for r, o in zip(rngs, options)]
+        todo = [i for i, o in enumerate(options) if (o or {}).get("initial_positions") is None]
+        sampled = dict(zip(todo, self._sample_positions_each([rngs[i] for i in todo])))
+        return [self._initial_state(r, 1, o, None if i not in sampled else sampled[i][None])
+                for i, (r, o) in enumerate(zip(rngs, options))]
+
+    def _initial_state(self, rng: np.random.Generator, batch: int,
+                       options: Mapping[str, Any] | None, sampled: np.ndarray | None
+                       ) -> SwarmState:
+        """:meth:`initial_state`, with ``sampled`` the start positions already drawn from
+        ``rng`` (``None``: draw them here)."""
         p = self.params
         n, d = p.n_agents, p.dim
         options = dict(options or {})
@@ -562,6 +588,8 @@ class Scenario:
                                  f"({batch}, {n}, {d}), got {pos.shape}")
             if not np.all(np.isfinite(pos)):
                 raise ValueError("options['initial_positions'] must be finite")
+        elif sampled is not None:
+            pos = sampled
         else:
             pos = self.sample_positions(rng, batch)
         zeros = np.zeros((batch, n, d))
@@ -594,17 +622,42 @@ class Scenario:
         p = self.params
         n, d, s = p.n_agents, p.dim, p.spread
         pos = rng.uniform(-s, s, size=(batch, n, d))
-        if not p.connected_start or n == 1:
+
+        def redraw(bad: np.ndarray) -> None:
+            pos[bad] = rng.uniform(-s, s, size=(int(bad.sum()), n, d))
+
+        return self._resample_disconnected(pos, redraw)
+
+    def _sample_positions_each(self, rngs: Sequence[np.random.Generator]) -> np.ndarray:
+        """``sample_positions(rngs[b], 1)`` for every ``b``, stacked ``(len(rngs), n, d)``: the
+        same draws from each generator, with one proximity check of all the swarms per try."""
+        p = self.params
+        n, d, s = p.n_agents, p.dim, p.spread
+        pos = np.stack([r.uniform(-s, s, size=(n, d)) for r in rngs]) if rngs else \
+            np.empty((0, n, d))
+
+        def redraw(bad: np.ndarray) -> None:
+            for b in np.flatnonzero(bad):
+                pos[b] = rngs[b].uniform(-s, s, size=(n, d))
+
+        return self._resample_disconnected(pos, redraw)
+
+    def _resample_disconnected(self, pos: np.ndarray, redraw) -> np.ndarray:
+        """``pos`` once every swarm's proximity graph is connected (``redraw(bad)`` redraws
+        the swarms of the mask ``bad`` in place); an error after ``max_init_tries`` tries."""
+        p = self.params
+        if not p.connected_start or p.n_agents == 1 or not len(pos):
             return pos
         for _ in range(p.max_init_tries):
             bad = self._component_counts(pos) != 1
             if not bad.any():
                 return pos
-            pos[bad] = rng.uniform(-s, s, size=(int(bad.sum()), n, d))
+            redraw(bad)
         raise ValueError(
             f"could not sample a connected start in max_init_tries={p.max_init_tries} tries "
-            f"with init_spread={s:.3g} and visibility_radius={p.visibility_radius:g}: lower "
-            "init_spread, raise visibility_radius or max_init_tries, or set connected_start=False")
+            f"with init_spread={p.spread:.3g} and visibility_radius={p.visibility_radius:g}: "
+            "lower init_spread, raise visibility_radius or max_init_tries, or set "
+            "connected_start=False")
 
     def _component_counts(self, pos: np.ndarray) -> np.ndarray:
         """Connected components of the proximity graph of ``pos`` ``(B,)`` (no O(N²) memory
