@@ -14,7 +14,13 @@ from benchmarl.experiment import Experiment, ExperimentConfig  # noqa: E402
 from benchmarl.models import MlpConfig  # noqa: E402
 
 import swarm_marl  # noqa: E402
-from swarm_marl.envs.benchmarl_tasks import SwarmTask, gnn_config, radius_edges  # noqa: E402
+from swarm_marl.envs.benchmarl_tasks import (  # noqa: E402
+    TASK_DEFAULTS,
+    SwarmTask,
+    gnn_config,
+    radius_edges,
+)
+from swarm_marl.scenarios.rendezvous import LEARNER_MESSAGE_BOUND  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning",
                                         "ignore::UserWarning")
@@ -49,6 +55,24 @@ def test_every_scenario_is_a_task_with_its_parameters_as_config():
     assert SwarmTask.AGGREGATION.get_task().config == {}
     with pytest.raises(ValueError, match="continuous"):
         task.get_env_fun(num_envs=1, continuous_actions=False, seed=0, device="cpu")
+
+
+def test_rendezvous_task_bounds_messages_for_squashed_policies(tmp_path):
+    # BenchMARL's tanh-Gaussians fill the action bounds: the task default keeps messages at ±10
+    task = SwarmTask.RENDEZVOUS.get_task({"n_agents": 4})
+    assert task.config == {"message_bound": LEARNER_MESSAGE_BOUND, "n_agents": 4}
+    env = task.get_env_fun(num_envs=2, continuous_actions=True, seed=0, device="cpu")()
+    spec = task.action_spec(env)["agents", "action"]
+    np.testing.assert_array_equal(spec.space.high[..., 2:], LEARNER_MESSAGE_BOUND)
+    np.testing.assert_array_equal(spec.space.high[..., :2], 1.0)
+    assert SwarmTask.RENDEZVOUS.get_from_yaml().config == {"message_bound": LEARNER_MESSAGE_BOUND}
+    # the user's value wins, from a dict or a YAML file
+    assert SwarmTask.RENDEZVOUS.get_task({"message_bound": 1e6}).config == {"message_bound": 1e6}
+    path = tmp_path / "task.yaml"
+    path.write_text("message_bound: 50.0\nn_agents: 3\n")
+    assert SwarmTask.RENDEZVOUS.get_from_yaml(str(path)).config == {"message_bound": 50.0,
+                                                                     "n_agents": 3}
+    assert TASK_DEFAULTS == {"rendezvous": {"message_bound": LEARNER_MESSAGE_BOUND}}
 
 
 def test_radius_edges_is_the_visibility_graph():

@@ -173,6 +173,7 @@ from typing import Any, Callable
 import numpy as np
 
 import swarm_marl
+from swarm_marl.scenarios.rendezvous import LEARNER_MESSAGE_BOUND
 from train.common import atomic_write_json, parse_args
 from train.common_io import atomic_write, atomic_write_text
 from train.evaluate import REFERENCE_POLICIES, PolicySpec, evaluate, markdown_table, summarize
@@ -194,13 +195,12 @@ COLUMNS = ["return", "radius_final", "e_norm_final", "min_distance", "collisions
 SCALE_COLUMNS = ["return", "radius_final", "collisions", "connected_frac", "min_clearance",
                  "contacts", "reached_goal", "cross_track", "along_track", "consensus_error"]
 BOOTSTRAP = 2000
-#: scenario parameters the card sets on top of n_agents, max_cycles and max_neighbors:
-#: rendezvous' message actions are bounded by message_bound (default 1e6, not scaled from
-#: [-1, 1]); a learner's squashed Gaussian then broadcasts messages of ~1e5-1e6, which the
-#: receivers observe, and the GNN's attention overflows to NaN. With 10 the messages are on the
-#: scale of the other observations, and consensus_rendezvous is unchanged (the same returns and
-#: consensus error at n = 10, 30, 100: its messages stay within ±10)
-SCENARIO_PARAMS: dict[str, dict[str, Any]] = {"rendezvous": {"message_bound": 10.0}}
+#: scenario parameters the card sets on top of n_agents, max_cycles and max_neighbors, for
+#: every cell (learned and analytic alike): rendezvous' message actions are bounded by
+#: LEARNER_MESSAGE_BOUND (10) instead of the scenario's 1e6, as BenchMARL's SwarmTask does (see
+#: swarm_marl.scenarios.rendezvous.LEARNER_MESSAGE_BOUND for why)
+SCENARIO_PARAMS: dict[str, dict[str, Any]] = {
+    "rendezvous": {"message_bound": LEARNER_MESSAGE_BOUND}}
 
 
 @dataclass

@@ -167,6 +167,7 @@ from swarm_marl.scenarios.registry import register
 
 __all__ = [
     "COMM_TOPOLOGIES",
+    "LEARNER_MESSAGE_BOUND",
     "LINK_MODELS",
     "ROUND_CAP",
     "TARGETS",
@@ -177,6 +178,15 @@ __all__ = [
 TARGETS = ("positions", "measurement")
 COMM_TOPOLOGIES = ("fixed", "position")
 LINK_MODELS = ("range", "path_loss")
+
+#: ``message_bound`` for learners whose policies squash their actions into the action bounds
+#: (a tanh-Gaussian, as BenchMARL's algorithms use): with the default bound (1e6, room for the
+#: consensus law's swelling values) such a policy broadcasts messages of ~1e5-1e6, which the
+#: receivers observe, and a GNN's attention overflows to NaN; with 10 the messages are on the
+#: scale of the other observations, and ``consensus_rendezvous`` keeps its returns (its messages
+#: stay within ±10 at n = 10, 30, 100). BenchMARL's ``SwarmTask.RENDEZVOUS`` and the benchmark
+#: card use it.
+LEARNER_MESSAGE_BOUND = 10.0
 
 #: upper bound of the ``round`` observation (float32 holds every integer up to 2^24)
 ROUND_CAP = float(2**24)
