@@ -23,9 +23,15 @@ of repeats; the core alone stays as one labelled row:
 
 Peers are skipped when their package is not installed (``pip install vmas mpe2``).
 
+On a machine whose speed drifts during the run, ``--rounds R`` runs the whole set R times, one
+round after another, so every system is timed early and late alike: each row is then the
+median of its R round medians, its min – max spans every repeat of every round, and
+``round_rates`` in the JSON keeps each round's median.
+
 Usage::
 
-    python -m benchmarks.throughput [--quick] [--only parallel,sb3,torchrl,batched] [--json out.json]
+    python -m benchmarks.throughput [--quick] [--only parallel,sb3,torchrl,batched] [--rounds R]
+        [--json out.json]
 """
 
 from __future__ import annotations
@@ -364,15 +370,66 @@ def table(results: list[dict]) -> str:
     return "\n".join(rows)
 
 
+def combine_rounds(rounds: list[list[dict]]) -> list[dict]:
+    """One row per system from R rounds of the same rows (same systems, same order): the median
+    of the rounds' medians, min and max over every repeat, the largest peak memory."""
+    first = rounds[0]
+    if any(len(r) != len(first) for r in rounds):
+        raise ValueError("every round must time the same systems")
+    out = []
+    for i, row in enumerate(first):
+        same = [r[i] for r in rounds]
+        if any((x["system"], x["n_agents"], x["num_envs"])
+               != (row["system"], row["n_agents"], row["num_envs"]) for x in same):
+            raise ValueError(f"round rows differ at {i}: {[x['system'] for x in same]}")
+        merged = dict(row)
+        rates = [x["agent_steps_per_s"] for x in same]
+        merged.update(agent_steps_per_s=statistics.median(rates), round_rates=rates,
+                      min=min(x["min"] for x in same), max=max(x["max"] for x in same))
+        mems = [x["peak_mem_bytes"] for x in same if x.get("peak_mem_bytes") is not None]
+        merged["peak_mem_bytes"] = max(mems) if mems else None
+        out.append(merged)
+    return out
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="shorter repeats")
     ap.add_argument("--only", default="parallel,sb3,torchrl,batched",
                     help="comma list: parallel, sb3, torchrl, batched")
     ap.add_argument("--lambda2", action="store_true", help="also time the batched core with λ2")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="time the whole set this many times, one round after another (>= 1); "
+                         "each row is the median over the rounds")
     ap.add_argument("--json", default=None, help="write the raw results here")
     args = ap.parse_args(argv)
+    if args.rounds < 1:
+        ap.error(f"--rounds must be >= 1, got {args.rounds}")
     parts = set(args.only.split(","))
+    unknown = parts - {"parallel", "sb3", "torchrl", "batched"}
+    if unknown:
+        ap.error(f"--only takes parallel, sb3, torchrl, batched; got {sorted(unknown)}")
+    rounds = []
+    for k in range(args.rounds):
+        if args.rounds > 1:
+            print(f"round {k + 1} of {args.rounds}", file=sys.stderr)
+        rounds.append(_one_round(args, parts))
+    results = combine_rounds(rounds) if args.rounds > 1 else rounds[0]
+    info = {"python": platform.python_version(), "machine": platform.machine(),
+            "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+            "numpy": np.__version__, "rounds": args.rounds,
+            "argv": sys.argv[1:] if argv is None else argv}
+    print(f"machine: {info['cpus']} CPUs, {info['processor']}, Python {info['python']}, "
+          f"numpy {info['numpy']}" + (f"; median of {args.rounds} rounds"
+                                      if args.rounds > 1 else ""))
+    print(table(results))
+    if args.json:
+        atomic_write_text(args.json, json.dumps({"info": info, "results": results}, indent=1))
+    return {"info": info, "results": results}
+
+
+def _one_round(args, parts: set[str]) -> list[dict]:
+    """Every system of ``parts`` timed once, in the table's order."""
     results: list[dict] = []
     if "parallel" in parts:
         results += run_parallel(args.quick) + run_mpe(args.quick)
@@ -392,15 +449,7 @@ def main(argv: list[str] | None = None) -> dict:
         results += run_vmas(args.quick, tuple(sorted(vmas_shapes)), ("flocking",))
         if "batched" in parts:
             results += run_vmas(args.quick, BATCHED, ("navigation",))
-    info = {"python": platform.python_version(), "machine": platform.machine(),
-            "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
-            "numpy": np.__version__, "argv": sys.argv[1:] if argv is None else argv}
-    print(f"machine: {info['cpus']} CPUs, {info['processor']}, Python {info['python']}, "
-          f"numpy {info['numpy']}")
-    print(table(results))
-    if args.json:
-        atomic_write_text(args.json, json.dumps({"info": info, "results": results}, indent=1))
-    return {"info": info, "results": results}
+    return results
 
 
 if __name__ == "__main__":

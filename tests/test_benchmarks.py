@@ -24,3 +24,37 @@ def test_torchrl_rollout_breakdown_adds_up(capsys, tmp_path):
     assert out["agent_steps_per_s"] == pytest.approx(4 * 3 / ms["rollout"] * 1e3)
     assert "ratio" not in out
     assert "| engine |" in capsys.readouterr().out
+
+
+def _row(system, rate, lo, hi, mem=None, n=10, b=1):
+    return {"system": system, "n_agents": n, "num_envs": b, "agent_steps_per_s": rate,
+            "min": lo, "max": hi, "peak_mem_bytes": mem}
+
+
+def test_throughput_rounds_take_the_median_of_round_medians():
+    from benchmarks import throughput
+
+    rounds = [[_row("swarm_marl x", 10.0, 9.0, 11.0, 100), _row("peer", 1.0, 0.5, 1.5)],
+              [_row("swarm_marl x", 30.0, 29.0, 31.0, 300), _row("peer", 2.0, 1.9, 2.1)],
+              [_row("swarm_marl x", 20.0, 8.0, 21.0, 200), _row("peer", 4.0, 3.0, 5.0)]]
+    got = throughput.combine_rounds(rounds)
+    assert [r["system"] for r in got] == ["swarm_marl x", "peer"]
+    assert got[0]["agent_steps_per_s"] == 20.0 and got[0]["round_rates"] == [10.0, 30.0, 20.0]
+    assert (got[0]["min"], got[0]["max"], got[0]["peak_mem_bytes"]) == (8.0, 31.0, 300)
+    assert got[1]["agent_steps_per_s"] == 2.0 and got[1]["peak_mem_bytes"] is None
+    assert "| swarm_marl x | 10 | 1 |" in throughput.table(got)
+    assert "10.00× peer" in throughput.table(got)  # the ratio of the medians
+    with pytest.raises(ValueError, match="same systems"):
+        throughput.combine_rounds([rounds[0], rounds[1][:1]])
+    with pytest.raises(ValueError, match="differ"):
+        throughput.combine_rounds([rounds[0], rounds[1][::-1]])
+
+
+@pytest.mark.parametrize("argv, match", [(["--rounds", "0"], "--rounds must be >= 1"),
+                                         (["--only", "parallel,gpu"], "--only takes")])
+def test_throughput_refuses_bad_arguments(argv, match, capsys):
+    from benchmarks import throughput
+
+    with pytest.raises(SystemExit):
+        throughput.main(argv)
+    assert match in capsys.readouterr().err
