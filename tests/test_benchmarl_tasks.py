@@ -14,12 +14,8 @@ from benchmarl.experiment import Experiment, ExperimentConfig  # noqa: E402
 from benchmarl.models import MlpConfig  # noqa: E402
 
 import swarm_marl  # noqa: E402
-from swarm_marl.envs.benchmarl_tasks import (  # noqa: E402
-    TASK_DEFAULTS,
-    SwarmTask,
-    gnn_config,
-    radius_edges,
-)
+from swarm_marl.envs.benchmarl_tasks import SwarmTask, gnn_config, radius_edges  # noqa: E402
+from swarm_marl.scenarios import get_scenario  # noqa: E402
 from swarm_marl.scenarios.rendezvous import LEARNER_MESSAGE_BOUND  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning",
@@ -72,7 +68,10 @@ def test_rendezvous_task_bounds_messages_for_squashed_policies(tmp_path):
     path.write_text("message_bound: 50.0\nn_agents: 3\n")
     assert SwarmTask.RENDEZVOUS.get_from_yaml(str(path)).config == {"message_bound": 50.0,
                                                                      "n_agents": 3}
-    assert TASK_DEFAULTS == {"rendezvous": {"message_bound": LEARNER_MESSAGE_BOUND}}
+    # only rendezvous sets learner parameters
+    assert {name: dict(get_scenario(name).LEARNER_PARAMS) for name in swarm_marl.scenario_names()
+            if get_scenario(name).LEARNER_PARAMS} == {
+        "rendezvous": {"message_bound": LEARNER_MESSAGE_BOUND}}
 
 
 def test_radius_edges_is_the_visibility_graph():

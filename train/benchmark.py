@@ -173,7 +173,7 @@ from typing import Any, Callable
 import numpy as np
 
 import swarm_marl
-from swarm_marl.scenarios.rendezvous import LEARNER_MESSAGE_BOUND
+from swarm_marl.scenarios import get_scenario
 from train.common import atomic_write_json, parse_args
 from train.common_io import atomic_write, atomic_write_text
 from train.evaluate import REFERENCE_POLICIES, PolicySpec, evaluate, markdown_table, summarize
@@ -196,11 +196,12 @@ SCALE_COLUMNS = ["return", "radius_final", "collisions", "connected_frac", "min_
                  "contacts", "reached_goal", "cross_track", "along_track", "consensus_error"]
 BOOTSTRAP = 2000
 #: scenario parameters the card sets on top of n_agents, max_cycles and max_neighbors, for
-#: every cell (learned and analytic alike): rendezvous' message actions are bounded by
-#: LEARNER_MESSAGE_BOUND (10) instead of the scenario's 1e6, as BenchMARL's SwarmTask does (see
+#: every cell (learned and analytic alike): each scenario's LEARNER_PARAMS, as BenchMARL's
+#: SwarmTask applies them (rendezvous' message actions bounded by 10 instead of 1e6; see
 #: swarm_marl.scenarios.rendezvous.LEARNER_MESSAGE_BOUND for why)
 SCENARIO_PARAMS: dict[str, dict[str, Any]] = {
-    "rendezvous": {"message_bound": LEARNER_MESSAGE_BOUND}}
+    name: dict(get_scenario(name).LEARNER_PARAMS) for name in swarm_marl.scenario_names()
+    if get_scenario(name).LEARNER_PARAMS}
 
 
 @dataclass

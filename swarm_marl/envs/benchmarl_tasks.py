@@ -15,9 +15,9 @@
                seed=0, config=ExperimentConfig.get_from_yaml()).run()
 
 ``get_task()`` without a config (or ``get_from_yaml()`` without a path) gives the task
-defaults (:data:`TASK_DEFAULTS`): the scenario's, except ``message_bound=10`` on ``rendezvous``
-(:data:`swarm_marl.scenarios.rendezvous.LEARNER_MESSAGE_BOUND`: BenchMARL's squashed Gaussians
-would otherwise broadcast messages of ~1e6). ``get_from_yaml(path)`` reads a YAML file of
+defaults: the scenario's, with its ``LEARNER_PARAMS`` on top (``message_bound=10`` on
+``rendezvous``, :data:`swarm_marl.scenarios.rendezvous.LEARNER_MESSAGE_BOUND`: BenchMARL's
+squashed Gaussians would otherwise broadcast messages of ~1e6). ``get_from_yaml(path)`` reads a YAML file of
 scenario parameters; a config's own values override the task defaults. Actions are
 continuous (``[-1, 1]``, the velocity command, plus the broadcast message on ``rendezvous``:
 the message is learned like the rest of the action, so the policy learns what to send over the
@@ -47,13 +47,9 @@ from typing import Any, Callable
 from benchmarl.environments.common import Task, TaskClass
 from torchrl.envs import EnvBase
 
-from swarm_marl.scenarios.rendezvous import LEARNER_MESSAGE_BOUND
+from swarm_marl.scenarios import get_scenario
 
-__all__ = ["TASK_DEFAULTS", "SwarmTask", "SwarmTaskClass", "gnn_config", "radius_edges"]
-
-#: scenario parameters a task sets unless its config gives them (see the module docstring)
-TASK_DEFAULTS: dict[str, dict[str, Any]] = {
-    "rendezvous": {"message_bound": LEARNER_MESSAGE_BOUND}}
+__all__ = ["SwarmTask", "SwarmTaskClass", "gnn_config", "radius_edges"]
 
 #: keys of the env's agent group that are not observations of the robot
 NOT_OBSERVED = ("pos", "vel", "heading", "info")
@@ -141,14 +137,14 @@ class SwarmTask(Task):
         return SwarmTaskClass
 
     def get_task(self, config: dict[str, Any] | None = None) -> TaskClass:
-        """The task with ``config`` as its scenario parameters, on top of
-        :data:`TASK_DEFAULTS` (``None``: the task defaults)."""
-        merged = {**TASK_DEFAULTS.get(self.name.lower(), {}), **dict(config or {})}
+        """The task with ``config`` as its scenario parameters, on top of the scenario's
+        ``LEARNER_PARAMS`` (``None``: the task defaults)."""
+        merged = {**get_scenario(self.name.lower()).LEARNER_PARAMS, **dict(config or {})}
         return self.associated_class()(name=self.name, config=merged)
 
     def get_from_yaml(self, path: str | None = None) -> TaskClass:
-        """The task with the scenario parameters in the YAML file ``path``, on top of
-        :data:`TASK_DEFAULTS` (``None``: the task defaults)."""
+        """The task with the scenario parameters in the YAML file ``path``, on top of the
+        scenario's ``LEARNER_PARAMS`` (``None``: the task defaults)."""
         if path is None:
             return self.get_task({})
         from benchmarl.utils import _read_yaml_config

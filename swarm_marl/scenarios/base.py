@@ -481,6 +481,10 @@ class Scenario:
     Params: ClassVar[type[ScenarioParams]] = ScenarioParams
     #: reset options of this scenario beyond ``initial_positions`` (see :attr:`reset_options`)
     RESET_OPTIONS: ClassVar[tuple[str, ...]] = ()
+    #: parameters set on top of the defaults for learners whose policies squash their actions
+    #: into the action bounds (BenchMARL's tasks and the benchmark card read them); a user's
+    #: own value always wins
+    LEARNER_PARAMS: ClassVar[Mapping[str, Any]] = {}
     #: observation fields whose last axis is a world-frame planar vector: ``body_frame=True``
     #: rotates them into the robot's frame. The names are the vocabulary the scenarios share
     #: (a field absent from a layout is skipped); a scenario adding a vector field under

@@ -184,8 +184,8 @@ LINK_MODELS = ("range", "path_loss")
 #: consensus law's swelling values) such a policy broadcasts messages of ~1e5-1e6, which the
 #: receivers observe, and a GNN's attention overflows to NaN; with 10 the messages are on the
 #: scale of the other observations, and ``consensus_rendezvous`` keeps its returns (its messages
-#: stay within ±10 at n = 10, 30, 100). BenchMARL's ``SwarmTask.RENDEZVOUS`` and the benchmark
-#: card use it.
+#: stay within ±10 at n = 10, 30, 100). It is :attr:`Rendezvous.LEARNER_PARAMS`, which
+#: BenchMARL's ``SwarmTask.RENDEZVOUS`` and the benchmark card apply.
 LEARNER_MESSAGE_BOUND = 10.0
 
 #: upper bound of the ``round`` observation (float32 holds every integer up to 2^24)
@@ -476,6 +476,7 @@ class Rendezvous(Scenario):
     name = "rendezvous"
     version = 0
     Params = RendezvousParams
+    LEARNER_PARAMS = {"message_bound": LEARNER_MESSAGE_BOUND}
 
     # -- actions --------------------------------------------------------------------------
     @property
