@@ -1,4 +1,5 @@
-"""Figures of the benchmark card (:mod:`train.benchmark`), each written atomically as a PNG.
+"""The figures of the benchmark card (:mod:`train.benchmark`), each written atomically as a PNG
+by :mod:`train.benchmark.card`.
 
 * :func:`curves`: sample efficiency on one task: mean evaluation return against frames, one
   line per algorithm × model (mean over training seeds, band: 95 % CI), the analytic laws and

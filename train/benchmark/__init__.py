@@ -1,0 +1,370 @@
+"""The benchmark card: BenchMARL's MAPPO, IPPO and MASAC, each with an MLP and a GNN policy, and
+SB3 PPO, on every scenario, evaluated on the same seeded episodes as the thesis' analytic laws.
+
+    python -m train.benchmark                          # the whole card (results/card: 158 min, 2 cores)
+    python -m train.benchmark --quick --out /tmp/card  # every cell on a tiny budget (~1-2 min)
+    python -m train.benchmark --scenarios aggregation,obstacles --algorithms mappo,masac \\
+        --models gnn --seeds 5 --frames 300000
+    python -m train.benchmark --help                   # every option, with its default
+
+Cells
+-----
+One run per scenario × algorithm × model × training seed (seeds ``0 .. S-1``):
+
+* ``mappo``, ``ippo``, ``masac`` (BenchMARL, through
+  :class:`swarm_marl.envs.benchmarl_tasks.SwarmTask` on the native TorchRL env), each with two
+  policies: ``mlp`` (BenchMARL's ``MlpConfig``) and ``gnn``
+  (:func:`swarm_marl.envs.benchmarl_tasks.gnn_config` at the scenario's visibility radius: a
+  GATv2 layer on the visibility graph built from ``("agents", "pos")``, followed by a per-robot
+  MLP head, ``--gnn-head``). The critics are MLPs (centralised for MAPPO and MASAC, local for
+  IPPO). Parameters are shared by all robots, so one policy serves any n.
+* ``sb3_ppo`` (model ``mlp`` only): the existing :mod:`train.ppo` route (Stable-Baselines3, one
+  policy for every robot), the continuity row with the project's earlier results.
+
+Every run of a scenario sees the same environment: ``n_agents`` robots (default 10),
+``max_cycles`` steps per episode (default 200), ``max_neighbors`` = ``min(n_agents - 1, 16)``
+neighbour slots, the scenario's other defaults, and on ``rendezvous`` ``message_bound=10``
+(:data:`SCENARIO_PARAMS`: the default bound of the message actions, 1e6, makes a learner's
+squashed Gaussian broadcast messages of ~1e5 that the receivers observe; the consensus law's
+returns and consensus error are the same with 10 at n = 10, 30 and 100).
+
+Why the GNN has a head: ``gnn_config``'s bare GATv2 layer (``--gnn-head ''``) maps the
+observation linearly to the action distribution's parameters; on ``rendezvous`` (the ``round``
+counter up to 200, 9 × 35 message entries) the first MAPPO iteration drives its weights to NaN.
+With the Tanh MLP head (as in the MLP policy) every scenario trains.
+
+Budget and training settings
+----------------------------
+``--frames`` is the budget of every run, counted as BenchMARL counts: one frame is one step of
+one swarm of n robots (SB3 counts agent-steps, so its run gets ``frames · n_agents`` timesteps:
+the same experience). BenchMARL runs collect ``--frames-per-batch`` frames per iteration from
+``--n-envs`` swarms (2000 = 10 swarms × one 200-step episode) and evaluate ``--curve-episodes``
+episodes every ``iterations / --curve-points`` iterations (the curves). BenchMARL's defaults are
+kept except where a 2-core CPU budget or learning at all needs otherwise (all are options):
+
+* MAPPO and IPPO standardise each minibatch's advantages (:mod:`train.benchmarl_ppo`;
+  ``--no-ppo-normalize-advantage`` restores BenchMARL 1.5's loss). Without it MAPPO does not
+  leave the level of ``random`` on ``aggregation``: same seed, 2000-frame iterations, 10 passes
+  of 200-frame minibatches, its training episodes averaged -88 over the last ten of 80
+  iterations (160k frames) against -63 with it (both -83 over the first ten; random: -77, the
+  best law: -42, both from the README's SB3 table);
+* learning rate 3e-4 (SB3's; BenchMARL's 5e-5 barely moves in a budget this small), MLPs of 64-64
+  cells (SB3's ``net_arch``, so the SB3 row has the same network);
+* PPO iterations of 2000 frames (BenchMARL: 6000), so that a run makes 65 policy updates, each 10
+  passes over the batch in minibatches of 400 frames (50 gradient steps; BenchMARL: 45 passes of
+  400, 675 steps per 6000 frames);
+* MASAC 70 gradient steps of 256 frames per 2000-frame iteration (about 9 uses of each frame;
+  BenchMARL: 1000 steps of 128 per 6000) with a replay memory of ``min(frames, 10^6)`` frames
+  (every frame of the run; on rendezvous, 396 observation floats per robot, about 4 GB at the
+  default budget);
+* one torch thread per run.
+
+Runs train in ``--jobs`` worker processes (default: one per CPU core), each with
+``--torch-threads`` threads (default 1). The default ``--frames 130000`` card took 158 min of
+wall time on 2 cores here, in two sittings (68 runs as three processes, then 16 as two); its
+runs' own timers sum to 385 min of training and 18 min of evaluation. The evaluation costs
+about 10 s per learned run (10 episodes at n = 10, 5 each at 30 and 100) and 10-60 s per
+scenario for the laws. ``card.md`` reports the wall time each run took, and the total.
+
+Evaluation on the same footing as the analytic laws
+---------------------------------------------------
+Every trained policy, every analytic law applicable to the scenario
+(:func:`train.compare.applicable_baselines`), ``random`` and ``zero`` (:data:`REFERENCES`) play
+the same seeded episodes
+(seeds 1000, 1001, ...: ``env.reset(seed=s)`` draws the same start for all of them) of the
+PettingZoo env through :func:`train.evaluate.evaluate`, so every number comes from the same
+metric definitions (return; swarm radius, collisions, connectivity; minimum clearance and
+contacts; cross/along-track error; consensus error; see ``python -m train.evaluate --help``).
+A BenchMARL policy acts through :class:`BenchmarlPolicy`: its trained weights in a policy rebuilt
+for the episode's n, deterministic actions (``ExplorationType.DETERMINISTIC``), the robots'
+observations from the PettingZoo env with their positions (``env.positions``) as
+``("agents", "pos")`` (the GNN's visibility graph), as the TorchRL env lays them out in training
+(``tests/test_benchmark_card.py`` checks that it gives the actions of BenchMARL's own policy).
+``card.json`` keeps, per episode, a digest of the first observation every policy was shown and
+of the start positions: they are the same for every policy on a seed.
+
+The tables give mean ± 95 % CI (Student t, :func:`train.evaluate.summarize`): over training seeds
+for the learned rows (each seed's value is its mean over the evaluation episodes; the
+``episodes`` column then counts seeds), over the evaluation episodes for the laws, ``random``
+and ``zero``.
+The learning curves are BenchMARL's own evaluations during training (its ``create_json``
+output: ``--curve-episodes`` unseeded episodes, deterministic actions); SB3's curve is its
+training episodes' return (``rollout/ep_rew_mean``, stochastic actions).
+
+Scale generalization
+--------------------
+The policies trained at ``n_agents`` play ``--scale-agents`` robots (default 10, 30, 100;
+``--scale-episodes`` episodes each, λ2 not computed) next to the laws at the same n. Every env of
+a scenario keeps the training ``max_neighbors``, so the observation layout is the training one
+and the GNN and the MLP both take any n. :func:`scale_reason` compares the layouts field by
+field; a cell where they differ is reported as not applicable, naming the fields: on
+``rendezvous`` the observation carries the robot's one-hot id (n entries) and the consensus
+messages (3n + 2m + 1 floats each, n - 1 message slots), and the action holds a message of
+that size, so no learned policy runs there at another n. A law that needs one neighbour slot
+per robot (``gazi_passino``) gets ``max_neighbors = n - 1`` at that n (same seeded starts; the
+card says so under the table).
+
+Aggregate score
+---------------
+Per task, a run's mean evaluation return is normalised to ``(R - R_random) / (R_best_law -
+R_random)``: 0 is ``random``, 1 the best analytic law on that task (both on the same seeded
+episodes). The aggregate of an algorithm × model is the mean over tasks of its mean over seeds;
+its 95 % interval is a stratified bootstrap (2000 resamples of the seeds within each task, numpy).
+``zero`` (every action 0: the swarm stands still where it starts) has a row too, resampled over
+its episodes: the level a policy that learned not to move gets.
+BenchMARL's ``benchmarl.eval_results`` is not used: it needs ``id-marl-eval``, which pins
+``pandas==1.4.4`` (no wheel for Python 3.11; its source build fails here), and ``rliable`` 1.2,
+the interval library under it, fails to import beside pandas 3 (its ``arch`` 7.2 dependency
+raises a ``TypeError`` at import). The marl-eval JSON files are written all the same, for
+marl-eval where it installs.
+
+Outputs (under ``--out``, default ``results/card``)
+---------------------------------------------------
+* ``card.md``: the budget (frames and wall time per run and in total), one table per scenario at
+  the training n with its curves and trajectories, the aggregate score, the scale tables.
+* ``card.json``: the same numbers, every episode's metrics and start digests, the config, the
+  package versions.
+* ``marl_eval/<scenario>__<algorithm>_<model>__<seed>.json``: BenchMARL's marl-eval JSON of each
+  run (``create_json=True``), its algorithm key renamed ``<algorithm>_<model>`` so that the MLP
+  and GNN runs merge; ``marl_eval/all.json``: the card's runs merged.
+* ``plots/<scenario>_curves.png`` (sample efficiency: mean evaluation return vs frames, the laws
+  and random as horizontal lines), ``plots/<scenario>_trajectories.png`` (every policy from the
+  same seeded start), ``plots/<scenario>_scale.png`` (return vs n),
+  ``plots/aggregate_score.png``.
+* ``runs/<scenario>__<algorithm>_<model>__<seed>/``: ``result.json``, the weights
+  (``policy.pt``, or SB3's ``model.zip``), ``trajectory.npz``, BenchMARL's folder (csv logs) or
+  SB3's TensorBoard logs; ``runs/<scenario>__analytic/result.json``: the laws' and random's
+  episodes.
+
+Resuming: each finished run writes its ``result.json`` atomically, last; a rerun skips every run
+whose result was written with the same settings (an interrupted run starts again). When only the
+evaluation settings changed, the saved weights are evaluated again without training. A run whose
+training raises (e.g. NaN actions) is recorded as failed, listed in ``card.md`` and skipped on a
+rerun (delete its folder to try again); the card goes on. Every file is written atomically
+(:mod:`train.common_io`). ``--no-train`` writes the card from the runs finished so far, without
+training the others (listed in ``card.md`` as pending): a long card can be read while it runs,
+e.g. from another process on the same ``--out``.
+
+``--quick`` replaces every option left at its default by a tiny value (:data:`QUICK`: 2 seeds,
+4 robots, 10-step episodes, 2 iterations of 100 frames, 2 evaluation episodes, scale n = 4, 8):
+every cell runs end to end in well under a minute here, numbers meaningless. Progress bar (one
+over all runs): shown when stderr is a terminal; ``--progress`` forces it, ``--quiet`` hides it
+and the per-run lines.
+
+Code
+----
+One module per role: :mod:`~train.benchmark.config` (:class:`Args`, the constants, the runs
+to do), :mod:`~train.benchmark.benchmarl_runner` (BenchMARL experiments, training,
+:class:`BenchmarlPolicy`), :mod:`~train.benchmark.sb3_runner` (the SB3 PPO run),
+:mod:`~train.benchmark.evaluation` (the seeded episodes, the laws, scale generalization),
+:mod:`~train.benchmark.card` (``card.md`` and ``card.json``), :mod:`~train.benchmark.plots`
+(the figures). This module holds the pipeline: one resumable run (``_run``), the worker
+processes and :func:`main`; ``python -m train.benchmark`` runs :func:`main`.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from train.common import atomic_write_json, parse_args
+
+# every name imported from the modules below is also the package's: the tests, the scripts and
+# the card's text use ``train.benchmark.X`` (private helpers included), hence the noqa
+from .benchmarl_runner import (  # noqa: F401
+    BenchmarlPolicy,
+    _experiment,
+    _load_benchmarl_policy,
+    _merge_marl_eval,
+    _save_torch,
+    _silent,
+    _train_benchmarl,
+)
+from .card import _fmt, _write_card  # noqa: F401
+from .config import (  # noqa: F401
+    ALGORITHMS,
+    COLUMNS,
+    EVAL_SEED0,
+    MODELS,
+    QUICK,
+    REFERENCES,
+    SCALE_COLUMNS,
+    SCENARIO_PARAMS,
+    SCENARIOS,
+    Args,
+    _cpus,
+    _default_jobs,
+    _fingerprints,
+    _jobs,
+    _list,
+    _n_workers,
+    _resolve,
+    _scale_ns,
+    _seeds,
+    _set_threads,
+    _show_progress,
+    _train_kwargs,
+)
+from .evaluation import _analytic, _evaluate_all, _rollout, _save_npz, scale_reason
+from .sb3_runner import _sb3_policy, _train_sb3
+
+__all__ = ["Args", "BenchmarlPolicy", "QUICK", "main", "scale_reason"]
+
+
+def _run(job: dict, args: Args, out: Path, work: bool = True) -> tuple[dict | None, str]:
+    """Train (unless done) and evaluate one run; returns its result and what was done
+    (``"skipped"``, ``"evaluated"``, ``"trained"`` or ``"failed"``: training raised, e.g. on
+    NaN actions; the result then holds ``failed``, the error, and a rerun skips it too: delete
+    the run's folder to try again; with ``--no-train``, ``(None, "pending")`` for a run whose
+    training has not finished with the current settings). With ``work=False`` a run that needs
+    training or evaluation is left alone: ``(None, "todo")``."""
+    run_dir = out / "runs" / job["name"]
+    path = run_dir / "result.json"
+    train_fp, eval_fp = _fingerprints(args, job)
+    old = json.loads(path.read_text()) if path.exists() else None
+    if not args.train and (old is None or old.get("train_fp") != train_fp):
+        return None, "pending"
+    if old is not None and old.get("train_fp") == train_fp and (
+            old.get("eval_fp") == eval_fp or "failed" in old):
+        return old, "skipped"
+    if not work:
+        return None, "todo"
+    facts = {**{k: job[k] for k in ("scenario", "algorithm", "model", "seed", "label")},
+             "train_fp": train_fp, "eval_fp": eval_fp, "task_kwargs": job["task_kwargs"]}
+    sb3 = job["algorithm"] == "sb3_ppo"
+    weights = run_dir / ("model.zip" if sb3 else "policy.pt")
+    if old is not None and old.get("train_fp") == train_fp and weights.exists():
+        result = {k: old[k] for k in ("train_s", "frames", "curve", "benchmarl_folder")
+                  if k in old}
+        policy = _sb3_policy(job, run_dir) if sb3 else _load_benchmarl_policy(job, args, run_dir)
+        done = "evaluated"
+    else:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        for stale in ("result.json", "policy.pt", "trajectory.npz"):
+            (run_dir / stale).unlink(missing_ok=True)
+        (out / "marl_eval" / f"{job['name']}.json").unlink(missing_ok=True)
+        t0 = time.time()
+        try:
+            if sb3:
+                result = _train_sb3(job, args, run_dir)
+                policy = _sb3_policy(job, run_dir)
+            else:
+                result = _train_benchmarl(job, args, run_dir)
+                _save_torch(weights, result.pop("state_dict"))
+                atomic_write_json(result.pop("marl_eval"),
+                                  out / "marl_eval" / f"{job['name']}.json")
+                policy = _load_benchmarl_policy(job, args, run_dir)
+        except Exception as exc:  # noqa: BLE001 - one diverged run must not end a 3-hour card
+            failed = {**facts, "failed": f"{type(exc).__name__}: {exc}"[:400],
+                      "train_s": time.time() - t0, "eval_s": 0.0}
+            atomic_write_json(failed, path)
+            return failed, "failed"
+        done = "trained"
+    t0 = time.time()
+    ev = _evaluate_all(job["scenario"], policy, job["task_kwargs"], args, learned=True)
+    traj = _rollout(job["scenario"], policy, EVAL_SEED0, job["task_kwargs"])
+    _save_npz(run_dir / "trajectory.npz", positions=traj, seed=np.array(EVAL_SEED0))
+    result.update(ev)
+    result.update(facts, eval_s=time.time() - t0, weights=weights.name,
+                  written=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+    atomic_write_json(result, path)  # last: its presence marks the run finished
+    return result, done
+
+
+def _task(kind: str, item: Any, args: Args, out: Path, work: bool = True
+          ) -> tuple[dict | None, str]:
+    """One unit of the card's work: ``("analytic", scenario)`` or ``("run", job)`` (``work``:
+    as :func:`_run`'s)."""
+    if kind == "analytic":
+        return _analytic(item, args, out, work)
+    return _run(item, args, out, work)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = _resolve(parse_args(Args, argv, description=__doc__.split("\n\n")[0]))
+
+    # seeding block: every run seeds itself (BenchMARL: seed_everything(seed); SB3: seed=seed;
+    # evaluation: env.reset(seed=1000 + i)), in this process or in a worker alike; torch
+    # threads are set once per process
+    _set_threads(args.torch_threads)
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    scenarios = _list(args.scenarios)
+    jobs = _jobs(args)
+    counts = {"trained": 0, "evaluated": 0, "skipped": 0, "failed": 0}
+    if not args.train:
+        counts["pending"] = 0
+    bar = None
+    if _show_progress(args):
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(scenarios) + len(jobs), desc="card", unit="run", file=sys.stderr)
+    analytic: dict[str, dict] = {}
+    by_name: dict[str, dict] = {}
+    pending: list[str] = []
+
+    def record(kind: str, item: Any, result: dict | None, done: str) -> None:
+        if bar is not None:
+            bar.update()
+        if kind == "analytic":
+            analytic[item] = result
+            return
+        counts[done] += 1
+        if done == "pending":
+            pending.append(item["name"])
+            return
+        by_name[item["name"]] = result
+        line = (f"{item['name']}: {done} ({result['train_s']:.0f} s training, "
+                f"{result['eval_s']:.0f} s evaluation)")
+        if done == "failed":
+            line += f": {result['failed']}"
+        if not args.quiet and (bar is None or done == "failed"):
+            (bar.write if bar is not None else lambda t: print(t, file=sys.stderr))(line)
+
+    # what is finished (or, with --no-train, pending) is read here; the rest is the work
+    todo: list[tuple[str, Any]] = []
+    for kind, item in [("analytic", sc) for sc in scenarios] + [("run", j) for j in jobs]:
+        result, done = _task(kind, item, args, out, work=False)
+        if done == "todo":
+            todo.append((kind, item))
+        else:
+            record(kind, item, result, done)
+    workers = _n_workers(args, len(todo))
+    if workers == 1:
+        for kind, item in todo:
+            if bar is not None:
+                bar.set_postfix_str(item if kind == "analytic" else item["name"])
+            record(kind, item, *_task(kind, item, args, out))
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        if bar is not None:
+            bar.set_postfix_str(f"{len(todo)} runs in {workers} worker processes")
+        # spawn: fresh interpreters (no forked torch/numba thread state)
+        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_set_threads, initargs=(args.torch_threads,))
+        try:
+            futures = {pool.submit(_task, kind, item, args, out): (kind, item)
+                       for kind, item in todo}
+            for fut in as_completed(futures):
+                record(*futures[fut], *fut.result())
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+    if bar is not None:
+        bar.close()
+    results = [by_name[j["name"]] for j in jobs if j["name"] in by_name]
+    _merge_marl_eval(out, [j["name"] for j in jobs])
+    invocation = {**counts, "wall_s": time.time() - t0, "pending": pending, "workers": workers}
+    card = _write_card(args, out, results, analytic, invocation, argv)
+    invocation["wall_s"] = time.time() - t0
+    if not args.quiet:
+        print(f"wrote {out / 'card.md'} ({invocation['wall_s'] / 60:.1f} min)", file=sys.stderr)
+    return {"card": card, "counts": counts, "out": str(out), "wall_s": invocation["wall_s"]}
