@@ -28,5 +28,17 @@ def torchrl_env(scenario="aggregation", num_swarms: int = 1, device="cpu", seed=
     return _make(scenario, num_swarms=num_swarms, device=device, seed=seed, **config)
 
 
-__all__ = ["__version__", "env", "get_scenario", "make_scenario", "parallel_env", "raw_env",
-           "sb3_vec_env", "scenario_names", "torchrl_env"]
+def jax_env(scenario="aggregation", **config):
+    """The scenario as a JaxMARL ``MultiAgentEnv`` (pure, jittable ``reset``/``step`` of one
+    swarm; vmap for a batch), with the same keywords as :func:`parallel_env`; see
+    :mod:`swarm_marl.jax` (imports jax on first call: ``pip install 'swarm-marl[jax]'``)."""
+    try:
+        from swarm_marl.jax import jax_env as _make
+    except ImportError as exc:  # pragma: no cover - exercised only without the extra
+        raise ImportError("jax_env needs jax, flax and jaxmarl: pip install 'swarm-marl[jax]'"
+                          ) from exc
+    return _make(scenario, **config)
+
+
+__all__ = ["__version__", "env", "get_scenario", "jax_env", "make_scenario", "parallel_env",
+           "raw_env", "sb3_vec_env", "scenario_names", "torchrl_env"]

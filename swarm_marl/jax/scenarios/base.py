@@ -1,0 +1,364 @@
+"""The JAX scenario: the pipeline of :meth:`swarm_marl.scenarios.Scenario.step` for one swarm.
+
+A :class:`JaxScenario` wraps the numpy scenario it ports (built and validated from the same
+keywords, so there is one definition of every default, range and observation layout) and
+composes the same hooks in the same order as the numpy base class::
+
+    command (saturate) -> faults.before_dynamics -> advance -> advance_heading (unicycle)
+      -> apply_extra_actions -> faults.after_dynamics -> perceive -> observe, reward_terms,
+      terminations, metrics
+
+Every hook is a pure function of one swarm's :class:`SwarmState` (arrays ``(N, d)``, ``(N,)``
+and per-swarm extras without a batch axis); ``jax.vmap`` makes the batch. Scenario files
+override hooks exactly where their numpy twins do, and register themselves for the numpy
+class they port (:func:`register`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar, Mapping, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from swarm_marl.core import rewards as R
+from swarm_marl.core.dynamics import HEADING_KEY
+from swarm_marl.jax.core import rewards as JR
+from swarm_marl.jax.core.dynamics import (
+    chord_velocity,
+    heading_vectors,
+    to_body_frame,
+    unicycle_commands,
+    wrap_heading,
+)
+from swarm_marl.jax.core.faults import JaxFaults, draw_sensing_noise, draw_step_noise
+from swarm_marl.jax.core.geometry import integrate, saturate
+from swarm_marl.jax.core.perception import Graph, algebraic_connectivity, gather_relative, perceive
+from swarm_marl.scenarios import Scenario
+
+__all__ = ["JaxScenario", "StepOut", "SwarmState", "jax_scenario_for", "register"]
+
+
+@struct.dataclass
+class SwarmState:
+    """One swarm's state (the numpy :class:`~swarm_marl.scenarios.SwarmState` without its
+    batch axis, in float32 / int32).
+
+    Attributes:
+        pos, vel: ``(N, d)`` positions and the velocities applied in the last step.
+        alive: ``(N,)`` robots still operating.
+        t: steps since reset (int32 scalar).
+        extras: the scenario's per-swarm arrays, under the numpy engine's keys.
+    """
+
+    pos: jnp.ndarray
+    vel: jnp.ndarray
+    alive: jnp.ndarray
+    t: jnp.ndarray
+    extras: dict = struct.field(default_factory=dict)
+
+
+class StepOut(NamedTuple):
+    """What :meth:`JaxScenario.step` returns for one swarm."""
+
+    state: SwarmState
+    obs: jnp.ndarray          # (N, D) float32
+    reward: jnp.ndarray       # (N,) weighted reward
+    terms: dict               # {term: (N,)}
+    terminated: jnp.ndarray   # (N,) bool
+    metrics: dict             # {name: scalar}
+    saturated: jnp.ndarray    # (N,) bool
+    graph: Graph
+
+
+_REGISTRY: dict[type, type["JaxScenario"]] = {}
+
+
+def register(numpy_cls: type[Scenario]):
+    """Class decorator: the decorated :class:`JaxScenario` ports ``numpy_cls``."""
+    def deco(cls):
+        cls.numpy_cls = numpy_cls
+        _REGISTRY[numpy_cls] = cls
+        return cls
+    return deco
+
+
+#: the numpy hooks a port reproduces; a numpy subclass that overrides one of them (a new
+#: scenario version with new semantics) has no JAX port until one is registered for it
+PORTED_HOOKS = ("observation_fields", "extra_fields", "initial_state", "initial_extras",
+                "sample_positions", "observe_extra", "command", "advance", "advance_heading",
+                "reward_terms", "terminations", "extra_metrics", "metrics", "split_actions",
+                "apply_extra_actions", "perceive", "observe", "step", "action_bounds",
+                "cost_terms", "success")
+
+
+def jax_scenario_for(scenario: Scenario) -> "JaxScenario":
+    """The JAX port of a numpy scenario instance (an error naming the scenario when there is
+    none, e.g. a numpy subclass that changes a hook the port reproduces)."""
+    for cls in type(scenario).__mro__:
+        port = _REGISTRY.get(cls)
+        if port is None:
+            continue
+        changed = [h for h in PORTED_HOOKS
+                   if getattr(type(scenario), h, None) is not getattr(cls, h, None)]
+        if changed:
+            raise ValueError(f"scenario {scenario.name!r} ({type(scenario).__name__}) overrides "
+                             f"{changed} of {cls.__name__}, which the JAX engine has no port "
+                             "of; use parallel_env for it")
+        return port(scenario)
+    raise ValueError(f"scenario {scenario.name!r} has no JAX port; ported: "
+                     f"{sorted(c.name for c in _REGISTRY)}")
+
+
+class JaxScenario:
+    """Base class of the JAX ports (see the module docstring).
+
+    Args:
+        scenario: the numpy scenario (its validated ``params`` and ``layout`` are used as is).
+
+    Attributes:
+        np: the numpy scenario.
+        params, layout: its parameters and observation layout.
+        faults: the :class:`~swarm_marl.jax.core.faults.JaxFaults` hooks.
+    """
+
+    numpy_cls: ClassVar[type[Scenario]] = Scenario
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.np = scenario
+        self.params = p = scenario.params
+        self.layout = scenario.layout
+        self.name = scenario.name
+        self.unicycle = scenario.unicycle
+        self.n, self.d = p.n_agents, p.dim
+        self.action_size = int(scenario.action_size)
+        lo, hi = scenario.action_bounds()
+        self.action_low, self.action_high = np.asarray(lo, np.float32), np.asarray(hi, np.float32)
+        self.faults = JaxFaults(p.faults, p.max_speed, "norm" if self.unicycle else p.saturation,
+                                p.visibility_radius, self.n, self.d)
+        self.cohesion_scale = R.cohesion_scale(p.interaction, p.visibility_radius)
+
+    # -- numpy interop --------------------------------------------------------------------
+    def extras_from_numpy(self, extras: Mapping[str, np.ndarray]) -> dict:
+        """One numpy swarm's extras (no batch axis) as JAX arrays: floats to float32,
+        integers to int32."""
+        out = {}
+        for k, v in extras.items():
+            v = np.asarray(v)
+            if v.dtype == bool:
+                out[k] = jnp.asarray(v)
+            elif np.issubdtype(v.dtype, np.integer):
+                out[k] = jnp.asarray(v, jnp.int32)
+            else:
+                out[k] = jnp.asarray(v, jnp.float32)
+        return out
+
+    def extras_to_numpy(self, extras: Mapping[str, np.ndarray]) -> dict:
+        """The inverse of :meth:`extras_from_numpy` (float64, int64)."""
+        out = {}
+        for k, v in extras.items():
+            v = np.asarray(v)
+            if v.dtype == bool:
+                out[k] = v.copy()
+            elif np.issubdtype(v.dtype, np.integer):
+                out[k] = v.astype(np.int64)
+            else:
+                out[k] = v.astype(np.float64)
+        return out
+
+    # -- reset ----------------------------------------------------------------------------
+    def uniform_box(self, key) -> jnp.ndarray:
+        """Positions uniform in ``[-s, s]^d`` ``(N, d)``."""
+        s = self.params.spread
+        return jax.random.uniform(key, (self.n, self.d), minval=-s, maxval=s)
+
+    def is_connected(self, pos: jnp.ndarray) -> jnp.ndarray:
+        """Whether the proximity graph of ``pos`` (all alive) is connected."""
+        p = self.params
+        g = perceive(pos, jnp.ones(self.n, bool), p.visibility_radius, 0, 0.0)
+        return g.components == 1
+
+    def connected_box(self, key) -> jnp.ndarray:
+        """The base start: uniform in the box, redrawn until connected (``connected_start``;
+        up to ``max_init_tries`` redraws, as the numpy start; after them the last draw is kept,
+        where numpy raises: :func:`swarm_marl.jax.jax_env` runs a numpy start first so that a
+        setting that cannot be met fails at construction)."""
+        p = self.params
+        key, sub = jax.random.split(key)
+        pos = self.uniform_box(sub)
+        if not p.connected_start or self.n == 1:
+            return pos
+
+        def cond(c):
+            return (~self.is_connected(c[1])) & (c[2] < p.max_init_tries)
+
+        def body(c):
+            k, sub = jax.random.split(c[0])
+            return k, self.uniform_box(sub), c[2] + 1
+
+        return jax.lax.while_loop(cond, body, (key, pos, 0))[1]
+
+    def sample_positions(self, key) -> jnp.ndarray:
+        """Starting positions when none are given ``(N, d)``."""
+        return self.connected_box(key)
+
+    def initial_extras(self, key, pos: jnp.ndarray) -> dict:
+        """Scenario state at reset (numpy :meth:`~swarm_marl.scenarios.Scenario.initial_extras`)."""
+        return {}
+
+    def initial_state(self, key, options: Mapping[str, Any]) -> SwarmState:
+        """The starting state; ``options`` holds validated ``initial_positions`` ``(N, d)``
+        and, with the unicycle, ``initial_headings`` ``(N,)`` (already wrapped)."""
+        k_pos, k_extra, k_head = jax.random.split(key, 3)
+        given = options.get("initial_positions")
+        pos = self.sample_positions(k_pos) if given is None else jnp.asarray(given, jnp.float32)
+        extras = dict(self.initial_extras(k_extra, pos))
+        extras.update(self.faults.initial_extras())
+        if self.unicycle:
+            theta = options.get("initial_headings")
+            extras[HEADING_KEY] = (jax.random.uniform(k_head, (self.n,), minval=-math.pi,
+                                                      maxval=math.pi)
+                                   if theta is None else jnp.asarray(theta, jnp.float32))
+        return SwarmState(pos, jnp.zeros((self.n, self.d)), jnp.ones(self.n, bool),
+                          jnp.int32(0), extras)
+
+    def reset(self, key, options: Mapping[str, Any] | None = None):
+        """``(state, obs (N, D))`` of a new episode."""
+        k_state, k_obs = jax.random.split(key)
+        state = self.initial_state(k_state, dict(options or {}))
+        return state, self.observe(state, self.perceive(state), k_obs)
+
+    # -- step hooks -----------------------------------------------------------------------
+    def split_actions(self, actions):
+        d = self.d
+        if actions.shape[-1] == d:
+            return actions, None
+        return actions[..., :d], actions[..., d:]
+
+    def command(self, state: SwarmState, motion):
+        """``(vel, turn rate or None, saturated)`` (numpy :meth:`Scenario.command`)."""
+        p = self.params
+        if not self.unicycle:
+            vel, sat = saturate(motion, p.saturation, p.max_speed)
+            return vel, None, sat
+        v, omega, sat = unicycle_commands(motion, p.saturation, p.max_speed, p.max_turn_rate,
+                                          p.reverse)
+        return chord_velocity(state.extras[HEADING_KEY], v, omega, p.dt), omega, sat
+
+    def advance(self, state: SwarmState, vel) -> SwarmState:
+        """x' = x + dt·u (the unicycle's chord velocity makes it its exact arc end point)."""
+        return state.replace(pos=integrate(state.pos, vel, self.params.dt), vel=vel, t=state.t + 1)
+
+    def advance_heading(self, state: SwarmState, new: SwarmState, turn_rate) -> SwarmState:
+        theta = state.extras[HEADING_KEY]
+        turned = wrap_heading(theta + self.params.dt * jnp.where(state.alive, turn_rate, 0.0))
+        return new.replace(extras={**new.extras, HEADING_KEY: turned})
+
+    def apply_extra_actions(self, state: SwarmState, extra) -> SwarmState:
+        return state
+
+    def perceive(self, state: SwarmState) -> Graph:
+        p = self.params
+        return perceive(state.pos, state.alive, p.visibility_radius, p.max_neighbors,
+                        p.collision_distance, self.faults.visibility(state.pos, state.extras))
+
+    def observe_extra(self, state: SwarmState, graph: Graph) -> dict:
+        return {}
+
+    def observe(self, state: SwarmState, graph: Graph, key) -> jnp.ndarray:
+        """The flat float32 observation ``(N, D)`` in the numpy layout's order."""
+        p = self.params
+        rel = gather_relative(jnp.concatenate([state.pos, state.vel], axis=-1), graph.nb_idx,
+                              graph.nb_mask)
+        d = self.d
+        noise = self.sensing_draws(key)
+        fields = {
+            "velocity": state.vel,
+            "neighbor_count": graph.degree[:, None].astype(jnp.float32),
+            "neighbor_rel_pos": self.faults.sensing(rel[..., :d], graph.nb_mask, noise),
+            "neighbor_rel_vel": rel[..., d:],
+            "neighbor_mask": graph.nb_mask.astype(jnp.float32),
+        }
+        fields.update(self.observe_extra(state, graph))
+        if self.unicycle:
+            h = heading_vectors(state.extras[HEADING_KEY])
+            if not p.body_frame:
+                fields["heading"] = h
+            else:
+                fields["heading"] = jnp.broadcast_to(jnp.array([1.0, 0.0]), (self.n, 2))
+                for f in self.layout.fields:
+                    if f.name not in self.np.vector_fields:
+                        continue
+                    v = fields[f.name].reshape((self.n,) + f.shape)
+                    axes = h.reshape((self.n,) + (1,) * (v.ndim - 2) + (2,))
+                    fields[f.name] = jnp.clip(to_body_frame(v, axes), f.low, f.high)
+        return jnp.concatenate([jnp.asarray(fields[f.name], jnp.float32).reshape(self.n, f.size)
+                                for f in self.layout.fields], axis=-1)
+
+    def reward_terms(self, state: SwarmState, graph: Graph, vel) -> dict:
+        """The common terms: cohesion, collision, connectivity, effort ``(N,)``."""
+        p = self.params
+        nd, nm = graph.nb_dist, graph.nb_mask
+        return {
+            "cohesion": JR.cohesion_term(nd, nm, p.interaction, self.cohesion_scale),
+            "collision": JR.collision_term(nd, nm, p.collision_distance),
+            "connectivity": JR.isolation_term(nm) + JR.components_term(
+                graph.components, state.alive.sum(), self.n),
+            "effort": JR.effort_term(vel, p.max_speed),
+        }
+
+    def terminations(self, state: SwarmState, graph: Graph):
+        return jnp.zeros(self.n, bool)
+
+    def extra_metrics(self, state: SwarmState, graph: Graph) -> dict:
+        return {}
+
+    def metrics(self, state: SwarmState, graph: Graph) -> dict:
+        """Swarm metrics ``{name: scalar}`` (numpy :meth:`Scenario.metrics`)."""
+        out = JR.cohesion_metrics(state.pos, state.alive)
+        out["min_distance"] = graph.min_distance
+        out["collisions"] = graph.collisions
+        out["components"] = graph.components
+        if self.params.compute_lambda2:
+            out["lambda2"] = algebraic_connectivity(graph.adj, graph.components, state.alive)
+        out["alive"] = state.alive.sum()
+        out.update(self.extra_metrics(state, graph))
+        return out
+
+    def step_draws(self, key):
+        """``(dynamics draws, observation key)`` of one step: the fault layer's draws
+        (:func:`~swarm_marl.jax.core.faults.draw_step_noise`) and the key from which
+        :meth:`observe` draws the sensing noise."""
+        k_dyn, k_obs = jax.random.split(key)
+        return draw_step_noise(self.faults.model, k_dyn, self.n, self.d), k_obs
+
+    def sensing_draws(self, key):
+        """The sensing-noise draws :meth:`observe` makes from ``key``."""
+        return draw_sensing_noise(self.faults.model, key, self.n, self.params.max_neighbors,
+                                  self.d)
+
+    def step(self, state: SwarmState, actions, key) -> StepOut:
+        """One step of one swarm: a pure function of ``(state, actions (N, A), key)``
+        (numpy :meth:`Scenario.step`)."""
+        noise, k_obs = self.step_draws(key)
+        motion, extra = self.split_actions(actions)
+        vel, turn_rate, saturated = self.command(state, motion)
+        alive, extras, vel = self.faults.before_dynamics(state.pos, vel, state.alive, state.t,
+                                                         state.extras, noise)
+        state = state.replace(alive=alive, extras=extras)
+        saturated = saturated & alive
+        new = self.advance(state, vel)
+        if turn_rate is not None:
+            new = self.advance_heading(state, new, turn_rate)
+        if extra is not None:
+            new = self.apply_extra_actions(new, extra)
+        new = new.replace(extras=self.faults.after_dynamics(state.extras, new.extras, vel))
+        graph = self.perceive(new)
+        terms = self.reward_terms(new, graph, vel)
+        metrics = self.metrics(new, graph)
+        metrics["saturation_fraction"] = saturated.sum() / jnp.maximum(new.alive.sum(), 1)
+        return StepOut(new, self.observe(new, graph, k_obs), self.np.weighted_reward(terms), terms,
+                       self.terminations(new, graph), metrics, saturated, graph)
