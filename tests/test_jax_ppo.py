@@ -1,0 +1,209 @@
+"""train.jax_ppo: the run layout, seeding, resuming, the saved policy in train.evaluate, the
+hang watchdog and MAPPO's centralised critic (tiny budgets: seconds each, compilation aside)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("jax")
+pytest.importorskip("flax")
+pytest.importorskip("optax")
+
+from train import evaluate as evaluate_mod  # noqa: E402
+from train import jax_policy, jax_ppo  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+ENV = {"max_neighbors": 3}
+#: a few seconds of training: 4 robots, 2 swarms x 10 steps per update, 4 updates in 2 chunks
+TINY = ["--n-agents", "4", "--max-cycles", "20", "--env-kwargs", json.dumps(ENV),
+        "--n-envs", "2", "--rollout-steps", "10", "--epochs", "2", "--minibatches", "2",
+        "--hidden", "16,16", "--total-agent-steps", "320", "--chunks", "2", "--no-progress"]
+
+
+def tiny(out: Path, *extra: str) -> list[str]:
+    return [*TINY, "--out", str(out), *extra]
+
+
+def params_of(run_dir: Path) -> dict[str, np.ndarray]:
+    with np.load(run_dir / "params.npz") as z:
+        return {k: z[k] for k in z.files}
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("jax_runs")
+    results = jax_ppo.main(tiny(out, "--seeds", "0-1", "--eval-episodes", "2"))
+    return out, results
+
+
+def test_the_cli_writes_the_cards_run_layout_atomically(trained):
+    out, results = trained
+    assert [r["seed"] for r in results] == [0, 1]
+    for seed in (0, 1):
+        run = out / f"aggregation__jax_ippo_mlp__{seed}"
+        assert sorted(p.name for p in run.iterdir()) == ["params.npz", "result.json",
+                                                         "trajectory.npz"]
+        res = json.loads((run / "result.json").read_text())
+        assert (res["scenario"], res["algorithm"], res["model"], res["seed"]) == \
+            ("aggregation", "jax_ippo", "mlp", seed)
+        assert res["task_kwargs"] == {"n_agents": 4, "max_cycles": 20, **ENV}
+        assert res["agent_steps"] == 320 and res["frames"] == 80
+        assert len(res["curve"]["return"]) == len(res["curve"]["frames"]) == 4
+        rows = res["episodes"]["4"]
+        assert [r["seed"] for r in rows] == [1000, 1001]
+        assert all(np.isfinite(r["return"]) for r in rows)
+        with np.load(run / "trajectory.npz") as z:
+            assert z["positions"].shape == (21, 4, 2)
+    # nothing half-written, and the checkpoint is gone once every run is finished
+    assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
+    assert not list((out / ".jax_ppo").glob("*.npz"))
+
+
+def test_a_rerun_with_the_same_settings_skips_the_finished_runs(trained):
+    out, results = trained
+    stamp = (out / "aggregation__jax_ippo_mlp__0" / "result.json").stat().st_mtime_ns
+    again = jax_ppo.main(tiny(out, "--seeds", "0-1", "--eval-episodes", "2"))
+    assert [r["written"] for r in again] == [r["written"] for r in results]
+    assert (out / "aggregation__jax_ippo_mlp__0" / "result.json").stat().st_mtime_ns == stamp
+
+
+def test_same_seed_same_params_and_an_interrupted_run_resumes_to_them(trained, tmp_path,
+                                                                      monkeypatch):
+    out, _ = trained
+    real = jax_ppo._save_npz
+    saved = []
+
+    def interrupt_after_first_checkpoint(path, arrays):
+        real(path, arrays)
+        if ".jax_ppo" in str(path):
+            saved.append(path)
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(jax_ppo, "_save_npz", interrupt_after_first_checkpoint)
+    with pytest.raises(KeyboardInterrupt):
+        jax_ppo.main(tiny(tmp_path, "--seeds", "0-1", "--eval-episodes", "0"))
+    assert len(saved) == 1 and saved[0].exists()
+    assert not (tmp_path / "aggregation__jax_ippo_mlp__0" / "result.json").exists()
+    monkeypatch.setattr(jax_ppo, "_save_npz", real)
+    resumed = jax_ppo.main(tiny(tmp_path, "--seeds", "0-1", "--eval-episodes", "0"))
+    assert len(resumed) == 2 and not saved[0].exists()
+    for seed in (0, 1):
+        a = params_of(out / f"aggregation__jax_ippo_mlp__{seed}")
+        b = params_of(tmp_path / f"aggregation__jax_ippo_mlp__{seed}")
+        assert a.keys() == b.keys()
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    # and two seeds differ
+    a0, a1 = (params_of(out / f"aggregation__jax_ippo_mlp__{s}") for s in (0, 1))
+    assert not np.array_equal(a0["actor/Dense_0/kernel"], a1["actor/Dense_0/kernel"])
+
+
+def test_the_saved_policy_is_evaluated_by_train_evaluate(trained):
+    out, results = trained
+    run = out / "aggregation__jax_ippo_mlp__0"
+    res = evaluate_mod.main(["--scenario", "aggregation", "--policies", f"zero,jax:{run}",
+                             "--seeds", "1000-1001", "--n-agents", "4", "--max-cycles", "20",
+                             "--env-kwargs", json.dumps(ENV), "--no-progress"])
+    rows = [r for r in res["rows"] if r["policy"] == "jax(aggregation__jax_ippo_mlp__0)"]
+    assert [r["seed"] for r in rows] == [1000, 1001]
+    # the same seeded episodes as the trainer's own evaluation
+    np.testing.assert_allclose([r["return"] for r in rows],
+                               [r["return"] for r in results[0]["episodes"]["4"]])
+    # the params file itself works as well, and a layout mismatch is named
+    spec = evaluate_mod.PolicySpec(f"jax:{run / 'params.npz'}")
+    import swarm_marl
+
+    env = swarm_marl.parallel_env("aggregation", n_agents=4, max_cycles=20, max_neighbors=2)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="max_neighbors"):
+        spec.build(env, 0)
+
+
+def test_the_numpy_forward_pass_is_the_flax_one(trained):
+    import jax.numpy as jnp
+
+    out, _ = trained
+    run = out / "aggregation__jax_ippo_mlp__0"
+    pol = jax_policy.load(run)
+    args = jax_ppo.Args(n_agents=4, max_cycles=20, env_kwargs=json.dumps(ENV), hidden="16,16")
+    fns = jax_ppo.make_train(args, jax_ppo.make_env(args))
+    z = params_of(run)
+    actor = {"params": {f"Dense_{i}": {"kernel": jnp.asarray(z[f"actor/Dense_{i}/kernel"]),
+                                       "bias": jnp.asarray(z[f"actor/Dense_{i}/bias"])}
+                        for i in range(3)}}
+    obs = np.random.default_rng(0).normal(size=(7, 4, pol.obs_dim)).astype(np.float32)
+    mean = np.asarray(fns["actor"].apply(actor, jnp.asarray(obs)))
+    np.testing.assert_allclose(pol(obs), np.clip(mean, -1, 1), rtol=1e-5, atol=1e-6)
+
+
+def test_the_watchdog_names_a_hang_and_exits(tmp_path):
+    code = ("import time\nfrom train.jax_ppo import Watchdog\n"
+            "dog = Watchdog('Rerun with --xla-single-thread.')\n"
+            "with dog.watch('quick call', 5.0):\n    time.sleep(0.1)\n"
+            "print('survived the quick call', flush=True)\n"
+            "with dog.watch('chunk 3/20 (block_until_ready)', 1.0):\n    time.sleep(60)\n"
+            "print('not reached')\n")
+    t0 = time.time()
+    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
+                          timeout=50)
+    assert time.time() - t0 < 40
+    assert proc.returncode == jax_ppo.EXIT_HANG
+    assert "survived the quick call" in proc.stdout and "not reached" not in proc.stdout
+    assert "HANG: chunk 3/20 (block_until_ready) has not returned after" in proc.stderr
+    assert "--xla-single-thread" in proc.stderr
+    assert "time.sleep" in proc.stderr or "line 8" in proc.stderr  # the stack of the hang
+
+
+@pytest.mark.parametrize("algorithm", ["ippo", "mappo"])
+def test_only_mappos_critic_sees_the_other_robots(algorithm):
+    import jax
+    import jax.numpy as jnp
+
+    args = jax_ppo.Args(algorithm=algorithm, n_agents=4, max_cycles=20,
+                        env_kwargs=json.dumps(ENV), hidden="16,16", n_envs=2)
+    fns = jax_ppo.make_train(args, jax_ppo.make_env(args))
+    runner = fns["init"](jax.random.PRNGKey(0))
+    obs = jnp.asarray(np.random.default_rng(1).normal(size=(4, fns["obs_dim"])), jnp.float32)
+    other = obs.at[3].add(1.0)  # only robot 3 sees something else
+    v, w = (np.asarray(fns["values"](runner.params, o)) for o in (obs, other))
+    assert v.shape == (4,)
+    if algorithm == "mappo":
+        assert np.all(np.abs(v[:3] - w[:3]) > 1e-6)  # every robot's value moved
+        kernel = runner.params["critic"]["params"]["Dense_0"]["kernel"]
+        assert kernel.shape[0] == 4 * fns["obs_dim"]  # the global state: all observations
+    else:
+        np.testing.assert_array_equal(v[:3], w[:3])
+        assert abs(v[3] - w[3]) > 1e-6
+
+
+@pytest.mark.parametrize("bad, match", [
+    (["--algorithm", "qmix"], "--algorithm"),
+    (["--minibatches", "3"], "--minibatches"),
+    (["--epochs", "0"], "--epochs"),
+    (["--hidden", "64,x"], "invalid literal|--hidden"),
+])
+def test_bad_settings_fail_early_naming_the_parameter(tmp_path, bad, match):
+    with pytest.raises(ValueError, match=match):
+        jax_ppo.main(tiny(tmp_path, *bad))
+
+
+@pytest.mark.slow
+def test_ippo_learns_aggregation_beyond_standing_still(tmp_path):
+    """A short IPPO run (4 robots, 50-step episodes) beats the zero policy on the same
+    seeded evaluation episodes."""
+    argv = ["--n-agents", "4", "--max-cycles", "50", "--env-kwargs", json.dumps(ENV),
+            "--total-agent-steps", "200000", "--n-envs", "16", "--rollout-steps", "50",
+            "--epochs", "4", "--minibatches", "8", "--seeds", "0-1", "--eval-episodes", "10",
+            "--no-progress", "--out", str(tmp_path)]
+    results = jax_ppo.main(argv)
+    learned = np.mean([r["return"] for res in results for r in res["episodes"]["4"]])
+    zero = evaluate_mod.evaluate("aggregation", ["zero"], list(range(1000, 1010)),
+                                 {"n_agents": 4, "max_cycles": 50, **ENV}, progress=False)
+    assert learned > np.mean([r["return"] for r in zero]) + 1.0

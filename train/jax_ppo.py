@@ -1,0 +1,779 @@
+"""Multi-agent PPO in JAX (IPPO, MAPPO): every seed of a run in one vectorized program.
+
+A single-file trainer in the shape of PureJaxRL's continuous-action PPO and JaxMARL's IPPO/MAPPO
+baselines: the rollout (``lax.scan`` over :func:`swarm_marl.jax_env`), GAE and the minibatch
+epochs are one jitted update, scanned over a chunk of updates and vectorized over seeds
+(``vmap`` within a host device, ``pmap`` across host devices). One policy is shared by every
+robot (parameter sharing), with a diagonal Gaussian over the continuous actions; the env clips
+the sample into ``[-1, 1]``, the evaluation acts with the clipped mean.
+
+* ``ippo``: the critic sees the robot's own observation (independent PPO).
+* ``mappo``: a centralised critic sees the global state, the observations of every robot in
+  agent order, and returns one value per robot.
+
+Usage::
+
+    python -m train.jax_ppo --scenario aggregation --algorithm ippo --seeds 0-9 \\
+        --max-cycles 200 --env-kwargs '{"max_neighbors": 9}'      # the card's env and budget
+    python -m train.evaluate --scenario aggregation --max-cycles 200 \\
+        --env-kwargs '{"max_neighbors": 9}' --seeds 20 \\
+        --policies local_aggregation,jax:results/jax/runs/aggregation__jax_ippo_mlp__0
+
+Writes one folder per seed in the card's run layout (``train.benchmark``),
+``<out>/<scenario>__jax_<algorithm>_mlp__<seed>/``: ``params.npz`` (the actor and critic
+weights as numpy arrays, read by :mod:`train.jax_policy`), ``trajectory.npz`` (the positions of
+evaluation episode 1000) and ``result.json`` (the run's settings, its training curve and its
+evaluation episodes on seeds 1000, 1001, ... with :mod:`train.evaluate`'s metrics), written
+atomically and last: a folder with a ``result.json`` is finished, and a rerun with the same
+settings skips it. Training runs in ``--chunks`` jitted pieces; after each, the progress bar
+moves and a checkpoint of every seed is written atomically (``<out>/.jax_ppo/``), from which
+an interrupted run resumes.
+
+Hangs. Some processes that ran several seeds vmapped inside one jitted program on this 2-core
+CPU never returned from ``block_until_ready`` (every thread idle). A watchdog thread guards
+every wait on the device: when a chunk has not returned after ``--watchdog-s`` seconds (or 20
+times the slowest chunk so far), it prints what hung and the workaround
+(``--xla-single-thread``, or fewer seeds per device) and exits with status
+:data:`EXIT_HANG` instead of waiting forever; a rerun resumes from the last checkpoint.
+docs/jax.md has the investigation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import faulthandler
+import hashlib
+import io
+import json
+import os
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, NamedTuple
+
+import numpy as np
+
+from train.common_io import atomic_write, atomic_write_text
+
+__all__ = ["ALGORITHMS", "Args", "EXIT_HANG", "Watchdog", "main", "make_train", "run_name"]
+
+ALGORITHMS = ("ippo", "mappo")
+MODEL = "mlp"
+#: exit status when the watchdog names a hang
+EXIT_HANG = 3
+#: first evaluation seed (the card's): evaluation episode i uses seed 1000 + i
+EVAL_SEED0 = 1000
+
+
+@dataclass
+class Args:
+    """Multi-agent PPO in JAX (IPPO or MAPPO), all seeds in one vectorized program."""
+
+    scenario: str = "aggregation"
+    """scenario (swarm_marl.jax_env), or jaxmarl:ENV_ID for a JaxMARL env (e.g.
+    jaxmarl:MPE_simple_spread_v3, continuous actions)"""
+    algorithm: str = "ippo"
+    """ippo (critic on the robot's observation) or mappo (centralised critic on the global
+    state: every robot's observation)"""
+    seeds: str = "0"
+    """training seeds: N (0..N-1), A-B, or a comma list; they train together as one program"""
+    total_agent_steps: int = 1_300_000
+    """budget per seed in agent-steps (one step of one robot; the card's: 130,000 frames of 10
+    robots), rounded up to whole updates"""
+    n_agents: int = 10
+    """robots per swarm"""
+    max_cycles: int | None = None
+    """episode length in steps (None: the scenario's default; the card trains with 200)"""
+    env_kwargs: str = "{}"
+    """JSON dict of scenario parameters, on top of the scenario's LEARNER_PARAMS"""
+    n_envs: int = 16
+    """swarms stepped side by side per seed"""
+    rollout_steps: int = 128
+    """steps of each swarm per update (an update learns from n_envs * rollout_steps frames)"""
+    epochs: int = 4
+    """passes over each rollout"""
+    minibatches: int = 8
+    """minibatches per pass (each holds rollout frames / minibatches frames, every robot of
+    them)"""
+    lr: float = 3e-4
+    """Adam learning rate"""
+    anneal_lr: bool = True
+    """decay the learning rate linearly to 0 over the budget"""
+    gamma: float = 0.99
+    """discount factor"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    clip_eps: float = 0.2
+    """PPO ratio clip"""
+    vf_coef: float = 0.5
+    """value loss coefficient"""
+    ent_coef: float = 0.0
+    """entropy bonus coefficient"""
+    max_grad_norm: float = 0.5
+    """global gradient-norm clip"""
+    hidden: str = "64,64"
+    """hidden layer sizes of the actor and of the critic"""
+    activation: str = "tanh"
+    """hidden activation: tanh or relu"""
+    log_std_init: float = 0.0
+    """initial log standard deviation of the Gaussian policy"""
+    bootstrap_truncation: bool = True
+    """at a time limit, add gamma * V(last observation) to the reward (SB3's handling of
+    truncation) instead of treating the episode end as terminal"""
+    chunks: int = 20
+    """the budget runs in this many jitted pieces: the progress bar, the checkpoint and the
+    watchdog tick once per piece"""
+    devices: int = 0
+    """host devices the seeds are spread over with pmap (0: one per CPU core, at most one per
+    seed; 1: every seed vmapped on one device)"""
+    xla_single_thread: bool = False
+    """run XLA's CPU kernels single-threaded (--xla_cpu_multi_thread_eigen=false), the
+    workaround for the XLA thread-pool deadlock described in docs/jax.md"""
+    watchdog_s: float = 900.0
+    """longest wait for the first chunk (compilation included); later chunks may take 20
+    times the slowest one so far, at most this; 0: no watchdog"""
+    eval_episodes: int = 10
+    """evaluation episodes per seed after training (train.evaluate on the numpy env, seeds
+    1000, 1001, ...); 0: none"""
+    out: str = "results/jax/runs"
+    """folder of the run folders"""
+    resume: bool = True
+    """continue from the checkpoint of an interrupted run with the same settings"""
+    progress: bool = True
+    """progress bar on the terminal (stderr)"""
+
+
+# -- settings ---------------------------------------------------------------------------------
+#: the fields that change what is trained (the run's fingerprint)
+TRAIN_KEYS = ("scenario", "algorithm", "total_agent_steps", "n_envs", "rollout_steps", "epochs",
+              "minibatches", "lr", "anneal_lr", "gamma", "gae_lambda", "clip_eps", "vf_coef",
+              "ent_coef", "max_grad_norm", "hidden", "activation", "log_std_init",
+              "bootstrap_truncation", "chunks")
+
+
+def _hidden(text: str) -> tuple[int, ...]:
+    sizes = tuple(int(s) for s in text.split(",") if s.strip())
+    if not sizes or min(sizes) < 1:
+        raise ValueError(f"--hidden must be a comma list of positive sizes, got {text!r}")
+    return sizes
+
+
+def check_args(args: Args) -> None:
+    """Fail early, naming the parameter, on a setting the trainer cannot run."""
+    if args.algorithm not in ALGORITHMS:
+        raise ValueError(f"--algorithm must be one of {ALGORITHMS}, got {args.algorithm!r}")
+    for name in ("total_agent_steps", "n_agents", "n_envs", "rollout_steps", "epochs",
+                 "minibatches", "chunks"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    frames = args.n_envs * args.rollout_steps
+    if frames % args.minibatches:
+        raise ValueError(f"--minibatches ({args.minibatches}) must divide the frames of a rollout, "
+                         f"n_envs * rollout_steps = {frames}")
+    if args.activation not in ("tanh", "relu"):
+        raise ValueError(f"--activation must be tanh or relu, got {args.activation!r}")
+    if not (0 < args.gamma <= 1 and 0 <= args.gae_lambda <= 1):
+        raise ValueError(f"--gamma must be in (0, 1] and --gae-lambda in [0, 1], got {args.gamma}, "
+                         f"{args.gae_lambda}")
+    if args.lr <= 0 or args.clip_eps <= 0 or args.max_grad_norm <= 0:
+        raise ValueError("--lr, --clip-eps and --max-grad-norm must be > 0")
+    if args.devices < 0 or args.watchdog_s < 0 or args.eval_episodes < 0:
+        raise ValueError("--devices, --watchdog-s and --eval-episodes must be >= 0")
+    _hidden(args.hidden)
+    if not isinstance(json.loads(args.env_kwargs), dict):
+        raise ValueError(f"--env-kwargs must be a JSON dict, got {args.env_kwargs!r}")
+
+
+def updates_per_chunk(args: Args, n_agents: int) -> tuple[int, int]:
+    """``(updates per chunk, chunks)``: at most ``args.chunks`` chunks of the same number of
+    updates, the budget rounded up to whole updates (and by less than a chunk to whole chunks)."""
+    per_update = args.n_envs * args.rollout_steps * n_agents
+    updates = -(-args.total_agent_steps // per_update)
+    per_chunk = -(-updates // min(args.chunks, updates))
+    return per_chunk, -(-updates // per_chunk)
+
+
+def task_kwargs(args: Args) -> dict[str, Any]:
+    """The scenario parameters of training: the scenario's ``LEARNER_PARAMS``, ``n_agents``,
+    ``max_cycles`` (when given) and ``--env-kwargs`` on top."""
+    kw: dict[str, Any] = {}
+    if not args.scenario.startswith("jaxmarl:"):
+        from swarm_marl.scenarios import get_scenario
+
+        kw.update(get_scenario(args.scenario).LEARNER_PARAMS)
+    kw["n_agents"] = args.n_agents
+    if args.max_cycles is not None:
+        kw["max_cycles"] = args.max_cycles
+    kw.update(json.loads(args.env_kwargs))
+    return kw
+
+
+def run_name(scenario: str, algorithm: str, seed: int) -> str:
+    """The card's run-folder name: ``<scenario>__jax_<algorithm>_mlp__<seed>``."""
+    return f"{scenario.replace(':', '_')}__jax_{algorithm}_{MODEL}__{seed}"
+
+
+def make_env(args: Args):
+    """The JaxMARL-style env of ``args.scenario`` with :func:`task_kwargs`."""
+    kw = task_kwargs(args)
+    if args.scenario.startswith("jaxmarl:"):
+        import contextlib
+
+        with contextlib.redirect_stdout(io.StringIO()):
+            import jaxmarl
+        kw = {k: v for k, v in kw.items() if k not in ("n_agents", "max_cycles")}
+        if args.scenario.split(":", 1)[1].startswith("MPE_"):
+            kw.setdefault("action_type", "Continuous")
+            kw.setdefault("num_agents", args.n_agents)
+            if args.max_cycles is not None:
+                kw.setdefault("max_steps", args.max_cycles)
+        return jaxmarl.make(args.scenario.split(":", 1)[1], **kw)
+    from swarm_marl.jax import jax_env
+
+    return jax_env(args.scenario, **kw)
+
+
+# -- the algorithm ------------------------------------------------------------------------------
+class Runner(NamedTuple):
+    """Everything one seed carries from update to update (a pytree of arrays)."""
+
+    params: Any            # {"actor": ..., "log_std": (A,), "critic": ...}
+    opt_state: Any
+    env_state: Any         # (E, ...) one state per swarm
+    obs: Any               # (E, N, D)
+    active: Any            # (E, N) robots whose episode goes on
+    ep_return: Any         # (E,) return so far of each swarm's episode (mean over robots)
+    key: Any
+    update: Any            # updates done
+
+
+class Transition(NamedTuple):
+    obs: Any        # (E, N, D)
+    action: Any     # (E, N, A) the unclipped Gaussian sample
+    log_prob: Any   # (E, N)
+    value: Any      # (E, N)
+    reward: Any     # (E, N) with gamma * V(last observation) added at a time limit
+    done: Any       # (E, N) the robot's episode ended with this step
+    active: Any     # (E, N) the robot acted in this step
+    ep_end: Any     # (E,) the swarm's episode ended with this step
+    ep_return: Any  # (E,) the ended episode's return (mean over robots)
+
+
+def make_train(args: Args, env) -> dict[str, Any]:
+    """The pure functions of one seed's training: ``init(key) -> Runner`` and
+    ``chunk(runner) -> (runner, metrics)`` (``updates`` PPO updates; metrics stacked over
+    them), plus the networks and sizes (``actor``, ``critic``, ``obs_dim``, ...)."""
+    import flax.linen as nn
+    import jax
+    import jax.numpy as jnp
+    import optax
+
+    agents = list(env.agents)
+    n = len(agents)
+    space = env.action_space(agents[0])
+    act_dim = int(np.prod(space.shape))
+    low = jnp.broadcast_to(jnp.asarray(space.low, jnp.float32), (act_dim,))
+    high = jnp.broadcast_to(jnp.asarray(space.high, jnp.float32), (act_dim,))
+    obs_dim = int(np.prod(env.observation_space(agents[0]).shape))
+    hidden = _hidden(args.hidden)
+    act_fn = {"tanh": nn.tanh, "relu": nn.relu}[args.activation]
+    mappo = args.algorithm == "mappo"
+    E, T = args.n_envs, args.rollout_steps
+    per_chunk, chunks = updates_per_chunk(args, n)
+    n_updates = per_chunk * chunks
+    mb_frames = E * T // args.minibatches
+
+    class MLP(nn.Module):
+        """Dense layers with orthogonal init (PureJaxRL's), ``act_fn`` between them."""
+
+        sizes: tuple[int, ...]
+        out: int
+        out_scale: float
+
+        @nn.compact
+        def __call__(self, x):
+            for h in self.sizes:
+                x = act_fn(nn.Dense(h, kernel_init=nn.initializers.orthogonal(np.sqrt(2)),
+                                    bias_init=nn.initializers.zeros)(x))
+            return nn.Dense(self.out, kernel_init=nn.initializers.orthogonal(self.out_scale),
+                            bias_init=nn.initializers.zeros)(x)
+
+    actor = MLP(hidden, act_dim, 0.01)
+    # IPPO: V(o_i) per robot; MAPPO: V(o_1, ..., o_N) -> one value per robot
+    critic = MLP(hidden, n if mappo else 1, 1.0)
+
+    def policy(params, obs):
+        """Mean and log-std of the Gaussian over actions, ``(..., N, A)``."""
+        return actor.apply(params["actor"], obs), params["log_std"]
+
+    def values(params, obs):
+        """``(..., N)`` values of ``obs`` ``(..., N, D)``."""
+        if mappo:
+            return critic.apply(params["critic"], obs.reshape(obs.shape[:-2] + (n * obs_dim,)))
+        return critic.apply(params["critic"], obs)[..., 0]
+
+    def log_prob(action, mean, log_std):
+        z = (action - mean) * jnp.exp(-log_std)
+        return jnp.sum(-0.5 * z ** 2 - log_std - 0.5 * np.log(2 * np.pi), axis=-1)
+
+    def schedule(count):
+        done = count // (args.epochs * args.minibatches)
+        return args.lr * (1.0 - done / n_updates) if args.anneal_lr else args.lr
+
+    tx = optax.chain(optax.clip_by_global_norm(args.max_grad_norm),
+                     optax.adam(schedule, eps=1e-5))
+
+    def stack(d):
+        return jnp.stack([d[a] for a in agents], axis=-2 if d[agents[0]].ndim else -1)
+
+    def env_step(key, state, action):
+        """One swarm's step with auto-reset: ``(next obs, last obs, state, reward, done,
+        truncated, ep_end)``; ``last obs`` is the observation before the reset."""
+        k_step, k_reset = jax.random.split(key)
+        obs_st, state_st, rew, dones, infos = env.step_env(
+            k_step, state, {a: action[i] for i, a in enumerate(agents)})
+        obs_re, state_re = env.reset(k_reset)
+        end = dones["__all__"]
+        state = jax.tree.map(lambda r, s: jnp.where(end, r, s), state_re, state_st)
+        last = stack(obs_st)
+        nxt = jnp.where(end, stack(obs_re), last)
+        done = stack(dones)
+        truncated = infos["truncated"] if "truncated" in infos else jnp.zeros_like(done)
+        return nxt, last, state, stack(rew), done, truncated & args.bootstrap_truncation, end
+
+    v_env_step = jax.vmap(env_step)
+
+    def init(key):
+        k_actor, k_critic, k_env, key = jax.random.split(key, 4)
+        params = {"actor": actor.init(k_actor, jnp.zeros((obs_dim,))),
+                  "log_std": jnp.full((act_dim,), args.log_std_init, jnp.float32),
+                  "critic": critic.init(k_critic, jnp.zeros(((n * obs_dim) if mappo else obs_dim,)))}
+        obs, env_state = jax.vmap(env.reset)(jax.random.split(k_env, E))
+        return Runner(params, tx.init(params), env_state, stack(obs), jnp.ones((E, n), bool),
+                      jnp.zeros((E,)), key, jnp.int32(0))
+
+    def rollout_step(runner: Runner, _):
+        key, k_act, k_env = jax.random.split(runner.key, 3)
+        mean, log_std = policy(runner.params, runner.obs)
+        action = mean + jnp.exp(log_std) * jax.random.normal(k_act, mean.shape)
+        nxt, last, env_state, reward, done, truncated, end = v_env_step(
+            jax.random.split(k_env, E), runner.env_state, jnp.clip(action, low, high))
+        ep_return = runner.ep_return + jnp.sum(reward * runner.active, -1) / n
+        boot = jnp.where(truncated, args.gamma * values(runner.params, last), 0.0)
+        tr = Transition(runner.obs, action, log_prob(action, mean, log_std),
+                        values(runner.params, runner.obs), reward + boot, done, runner.active,
+                        end, ep_return)
+        active = jnp.where(end[:, None], True, ~done)
+        runner = runner._replace(env_state=env_state, obs=nxt, active=active,
+                                 ep_return=jnp.where(end, 0.0, ep_return), key=key)
+        return runner, tr
+
+    def gae(traj: Transition, last_value):
+        def back(carry, tr):
+            adv, next_value = carry
+            delta = tr.reward + args.gamma * next_value * (1 - tr.done) - tr.value
+            adv = delta + args.gamma * args.gae_lambda * (1 - tr.done) * adv
+            return (adv, tr.value), adv
+
+        _, adv = jax.lax.scan(back, (jnp.zeros_like(last_value), last_value), traj, reverse=True)
+        return adv, adv + traj.value
+
+    def loss_fn(params, mb):
+        traj, adv, target = mb
+        mean, log_std = policy(params, traj.obs)
+        lp = log_prob(traj.action, mean, log_std)
+        w = traj.active.astype(jnp.float32)
+        count = jnp.maximum(w.sum(), 1.0)
+        adv_mean = jnp.sum(adv * w) / count
+        adv_std = jnp.sqrt(jnp.sum((adv - adv_mean) ** 2 * w) / count)
+        adv = (adv - adv_mean) / (adv_std + 1e-8)
+        ratio = jnp.exp(lp - traj.log_prob)
+        pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - args.clip_eps, 1 + args.clip_eps) * adv)
+        vf = 0.5 * (values(params, traj.obs) - target) ** 2
+        entropy = jnp.sum(log_std + 0.5 * np.log(2 * np.pi * np.e))
+        pg, vf = jnp.sum(pg * w) / count, jnp.sum(vf * w) / count
+        approx_kl = jnp.sum(((ratio - 1) - (lp - traj.log_prob)) * w) / count
+        total = pg + args.vf_coef * vf - args.ent_coef * entropy
+        return total, {"policy_loss": pg, "value_loss": vf, "entropy": entropy,
+                       "approx_kl": approx_kl}
+
+    def update(runner: Runner, _):
+        runner, traj = jax.lax.scan(rollout_step, runner, None, T)
+        adv, target = gae(traj, values(runner.params, runner.obs))
+
+        def epoch(carry, _):
+            params, opt_state, key = carry
+            key, k_perm = jax.random.split(key)
+            # (T, E, ...) -> frames (T * E, ...) -> shuffled minibatches of frames
+            perm = jax.random.permutation(k_perm, T * E)
+            batch = jax.tree.map(
+                lambda x: x.reshape((T * E,) + x.shape[2:])[perm].reshape(
+                    (args.minibatches, mb_frames) + x.shape[2:]), (traj, adv, target))
+
+            def minibatch(carry, mb):
+                params, opt_state = carry
+                grads, info = jax.grad(loss_fn, has_aux=True)(params, mb)
+                upd, opt_state = tx.update(grads, opt_state, params)
+                return (optax.apply_updates(params, upd), opt_state), info
+
+            (params, opt_state), info = jax.lax.scan(minibatch, (params, opt_state), batch)
+            return (params, opt_state, key), info
+
+        key, k_epochs = jax.random.split(runner.key)
+        (params, opt_state, _), info = jax.lax.scan(
+            epoch, (runner.params, runner.opt_state, k_epochs), None, args.epochs)
+        ends = traj.ep_end.sum()
+        metrics = {k: v.mean() for k, v in info.items()}
+        metrics["episodes"] = ends
+        metrics["episode_return"] = jnp.where(
+            ends > 0, jnp.sum(traj.ep_return * traj.ep_end) / jnp.maximum(ends, 1), jnp.nan)
+        runner = runner._replace(params=params, opt_state=opt_state, key=key,
+                                 update=runner.update + 1)
+        return runner, metrics
+
+    def chunk(runner: Runner):
+        return jax.lax.scan(update, runner, None, per_chunk)
+
+    return {"init": init, "chunk": chunk, "actor": actor, "critic": critic, "policy": policy,
+            "values": values, "obs_dim": obs_dim, "act_dim": act_dim, "n_agents": n,
+            "action_low": np.asarray(low), "action_high": np.asarray(high),
+            "updates_per_chunk": per_chunk, "chunks": chunks,
+            "agent_steps_per_update": E * T * n}
+
+
+# -- the watchdog -------------------------------------------------------------------------------
+class Watchdog:
+    """Names a wait on the device that never returns, instead of waiting forever.
+
+    ``with dog.watch("what", limit_s):`` arms it around one blocking call; a background thread
+    that sees the call still running after ``limit_s`` prints the message (what hung, for how
+    long, the Python stacks, the workaround) to stderr and ends the process with
+    :data:`EXIT_HANG` (``os._exit``: a thread wedged inside XLA cannot be interrupted).
+    """
+
+    def __init__(self, hint: str = "", exit_code: int = EXIT_HANG, stream=None) -> None:
+        self.hint, self.exit_code = hint, exit_code
+        self.stream = stream
+        self._lock = threading.Lock()
+        self._armed: tuple[str, float, float] | None = None
+        self._wake = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="jax_ppo-watchdog", daemon=True)
+        self._thread.start()
+
+    class _Watch:
+        def __init__(self, dog: Watchdog, what: str, limit_s: float) -> None:
+            self.dog, self.what, self.limit_s = dog, what, limit_s
+
+        def __enter__(self):
+            if self.limit_s > 0:
+                with self.dog._lock:
+                    self.dog._armed = (self.what, time.monotonic(), self.limit_s)
+                self.dog._wake.set()
+            return self
+
+        def __exit__(self, *exc):
+            with self.dog._lock:
+                self.dog._armed = None
+            return False
+
+    def watch(self, what: str, limit_s: float) -> Watchdog._Watch:
+        """A context manager that arms the watchdog for ``limit_s`` seconds (0: not at all)."""
+        return self._Watch(self, what, limit_s)
+
+    def _run(self) -> None:
+        while True:
+            with self._lock:
+                armed = self._armed
+            if armed is None:
+                self._wake.wait(1.0)
+                self._wake.clear()
+                continue
+            what, t0, limit = armed
+            waited = time.monotonic() - t0
+            if waited < limit:
+                time.sleep(min(1.0, limit - waited))
+                continue
+            self._fire(what, waited)
+
+    def _fire(self, what: str, waited: float) -> None:
+        stream = self.stream or sys.stderr
+        msg = (f"\njax_ppo: HANG: {what} has not returned after {waited:.0f} s, with no "
+               f"progress. This is the XLA CPU hang seen when a jitted program that runs "
+               f"several seeds never returns from block_until_ready (every thread idle; "
+               f"docs/jax.md). {self.hint}\n")
+        stream.write(msg)
+        stream.write("Python stacks at the hang:\n")
+        stream.flush()
+        try:
+            faulthandler.dump_traceback(file=stream, all_threads=True)
+        except (ValueError, io.UnsupportedOperation):  # a stream without a file descriptor
+            pass
+        stream.flush()
+        os._exit(self.exit_code)
+
+
+# -- vectorizing over seeds -------------------------------------------------------------------
+def setup_devices(devices: int, n_seeds: int, single_thread: bool) -> int:
+    """Ask XLA for host CPU devices before its backend starts; returns how many the seeds will
+    be spread over (``devices``; 0: one per core, at most one per seed). Once JAX has started
+    (e.g. inside another program) the devices it has are used."""
+    want = devices or min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                          else os.cpu_count() or 1, n_seeds)
+    flags = os.environ.get("XLA_FLAGS", "")
+    if single_thread and "xla_cpu_multi_thread_eigen" not in flags:
+        os.environ["XLA_FLAGS"] = (flags + " --xla_cpu_multi_thread_eigen=false").strip()
+    import jax
+
+    try:
+        jax.config.update("jax_num_cpu_devices", want)
+    except RuntimeError:  # the backend is up already: its flags and devices stay
+        if single_thread and "xla_cpu_multi_thread_eigen" not in flags:
+            print("jax_ppo: JAX had started before --xla-single-thread could apply; set "
+                  "XLA_FLAGS=--xla_cpu_multi_thread_eigen=false before starting Python",
+                  file=sys.stderr)
+    cpus = jax.devices("cpu")
+    return max(1, min(want, len(cpus)))
+
+
+def _fingerprint(args: Args, kw: dict, seed: int) -> dict:
+    fp = {k: getattr(args, k) for k in TRAIN_KEYS}
+    fp.update(task_kwargs=kw, seed=seed, model=MODEL)
+    return fp
+
+
+def _ckpt_path(args: Args, seeds: list[int], kw: dict) -> Path:
+    fps = [_fingerprint(args, kw, s) for s in seeds]
+    digest = hashlib.sha1(json.dumps(fps, sort_keys=True).encode()).hexdigest()[:12]
+    return Path(args.out) / ".jax_ppo" / f"{run_name(args.scenario, args.algorithm, 'group')}" \
+        f"_{digest}.npz"
+
+
+def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    atomic_write(path, lambda f: f.write(buf.getvalue()))
+
+
+def _flat_params(tree, prefix: str) -> dict[str, np.ndarray]:
+    """``{"prefix/Dense_0/kernel": array, ...}`` of a flax parameter tree."""
+    out = {}
+    for k, v in tree.items():
+        key = f"{prefix}/{k}"
+        if isinstance(v, dict) or hasattr(v, "items"):
+            out.update(_flat_params(v, key))
+        else:
+            out[key] = np.asarray(v)
+    return out
+
+
+def save_params(path: Path, params, meta: dict) -> None:
+    """The actor's and the critic's weights as numpy arrays plus the architecture
+    (:mod:`train.jax_policy` reads them back without JAX)."""
+    arrays = {**_flat_params(params["actor"]["params"], "actor"),
+              **_flat_params(params["critic"]["params"], "critic"),
+              "log_std": np.asarray(params["log_std"])}
+    arrays.update({f"meta/{k}": np.asarray(v) for k, v in meta.items()})
+    _save_npz(path, arrays)
+
+
+# -- main -----------------------------------------------------------------------------------
+def main(argv: list[str] | None = None) -> list[dict]:
+    from train.common import parse_args
+    from train.evaluate import _parse_seeds
+
+    args = parse_args(Args, argv, description=__doc__.split("\n\n")[0])
+    check_args(args)
+    seeds = _parse_seeds(args.seeds)
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds must name distinct seeds, got {args.seeds!r}")
+    kw = task_kwargs(args)
+    out = Path(args.out)
+
+    # -- skip the seeds already trained with these settings ---------------------------------
+    todo = []
+    results: dict[int, dict] = {}
+    for s in seeds:
+        path = out / run_name(args.scenario, args.algorithm, s) / "result.json"
+        old = json.loads(path.read_text()) if path.exists() else None
+        if old is not None and old.get("train_fp") == _fingerprint(args, kw, s):
+            results[s] = old
+        else:
+            todo.append(s)
+    if not todo:
+        print(f"jax_ppo: every seed of {seeds} is trained already in {out}", file=sys.stderr)
+        return [results[s] for s in seeds]
+
+    # -- devices: must be settled before JAX starts ---------------------------------------------
+    n_dev = setup_devices(args.devices, len(todo), args.xla_single_thread)
+    import jax
+    import jax.numpy as jnp
+
+    env = make_env(args)
+    fns = make_train(args, env)
+    per_dev = -(-len(todo) // n_dev)
+    padded = todo + [todo[-1]] * (per_dev * n_dev - len(todo))  # pads are dropped at the end
+
+    # -- seeding: the seed alone fixes a run --------------------------------------------------
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in padded]).reshape(n_dev, per_dev, -1)
+    devs = jax.devices("cpu")[:n_dev]
+    init = jax.pmap(jax.vmap(fns["init"]), devices=devs)
+    chunk = jax.pmap(jax.vmap(fns["chunk"]), devices=devs, donate_argnums=0)
+
+    hint = (f"It ran {per_dev} seed(s) per device on {n_dev} device(s). Rerun the same "
+            f"command (it resumes from the last checkpoint) with --xla-single-thread, or with "
+            f"fewer seeds per device (--devices, or fewer --seeds per process).")
+    dog = Watchdog(hint) if args.watchdog_s > 0 else None
+
+    def wait(what: str, limit: float, fn: Callable[[], Any]) -> Any:
+        if dog is None:
+            return fn()
+        with dog.watch(what, limit):
+            return fn()
+
+    ckpt = _ckpt_path(args, todo, kw)
+    runner = init(keys)
+    history: list[dict[str, np.ndarray]] = []
+    start_chunk = 0
+    if args.resume and ckpt.exists():
+        saved = np.load(ckpt)
+        leaves, treedef = jax.tree.flatten(runner)
+        if int(saved["n_leaves"]) == len(leaves):
+            # numpy leaves with the (device, seed) leading axes: pmap shards them
+            runner = jax.tree.unflatten(treedef, [saved[f"leaf_{i}"] for i in range(len(leaves))])
+            start_chunk = int(saved["chunk"])
+            history = [{k[len(f"hist_{c}_"):]: saved[k] for k in saved.files
+                        if k.startswith(f"hist_{c}_")} for c in range(start_chunk)]
+            print(f"jax_ppo: resuming {ckpt.name} after chunk {start_chunk}", file=sys.stderr)
+    total_chunks = fns["chunks"]
+    steps_per_chunk = fns["updates_per_chunk"] * fns["agent_steps_per_update"]
+    bar = _progress(args, total_chunks * steps_per_chunk, start_chunk * steps_per_chunk,
+                    f"jax_{args.algorithm} {args.scenario} seeds {todo}")
+    t_train = time.time()
+    slowest = 0.0
+    trained = (total_chunks - start_chunk) * steps_per_chunk * len(todo)  # this invocation
+    for c in range(start_chunk, total_chunks):
+        t0 = time.time()
+        limit = args.watchdog_s if slowest == 0 else min(args.watchdog_s, max(60.0, 20 * slowest))
+        runner, metrics = chunk(runner)
+        metrics = wait(f"chunk {c + 1}/{total_chunks} (block_until_ready)", limit,
+                       lambda m=metrics: jax.device_get(jax.block_until_ready(m)))
+        slowest = max(slowest, time.time() - t0)
+        history.append({k: np.asarray(v) for k, v in metrics.items()})
+        ret = np.nanmean(history[-1]["episode_return"][..., -1]) \
+            if np.isfinite(history[-1]["episode_return"][..., -1]).any() else float("nan")
+        if bar is not None:
+            bar.update(steps_per_chunk)
+            bar.set_postfix_str(f"return {ret:.2f}")
+        # checkpoint: every seed's runner and the curve so far
+        leaves = wait("checkpoint (device_get)", limit,
+                      lambda r=runner: jax.device_get(jax.tree.leaves(r)))
+        arrays = {f"leaf_{i}": np.asarray(x) for i, x in enumerate(leaves)}
+        arrays.update({f"hist_{k}_{name}": v for k, h in enumerate(history) for name, v in h.items()})
+        arrays.update(n_leaves=np.asarray(len(leaves)), chunk=np.asarray(c + 1))
+        _save_npz(ckpt, arrays)
+    if bar is not None:
+        bar.close()
+    wall = time.time() - t_train
+
+    # -- per seed: params, evaluation, result.json (last) ----------------------------------------
+    params = jax.device_get(runner.params)
+    meta = {"algorithm": args.algorithm, "hidden": args.hidden, "activation": args.activation,
+            "obs_dim": fns["obs_dim"], "act_dim": fns["act_dim"], "n_agents": fns["n_agents"],
+            "action_low": fns["action_low"], "action_high": fns["action_high"]}
+    curve = {k: np.concatenate([h[k] for h in history], axis=-1).reshape(len(padded), -1)
+             for k in history[0]}
+    updates = curve["episode_return"].shape[-1]
+    agent_steps = (np.arange(1, updates + 1) * fns["agent_steps_per_update"]).tolist()
+    for i, s in enumerate(todo):
+        run_dir = out / run_name(args.scenario, args.algorithm, s)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "result.json").unlink(missing_ok=True)
+        d, j = divmod(i, per_dev)
+        save_params(run_dir / "params.npz", jax.tree.map(lambda x, d=d, j=j: x[d, j], params), meta)
+        result = {
+            "scenario": args.scenario, "algorithm": f"jax_{args.algorithm}", "model": MODEL,
+            "seed": s, "label": f"jax_{args.algorithm}/{MODEL}", "task_kwargs": kw,
+            "train_fp": _fingerprint(args, kw, s), "args": dataclasses.asdict(args),
+            "frames": updates * fns["agent_steps_per_update"] // fns["n_agents"],
+            "agent_steps": updates * fns["agent_steps_per_update"],
+            "train_s": wall / len(todo), "train_wall_s": wall, "trained_with_seeds": todo,
+            "devices": n_dev, "seeds_per_device": per_dev, "jax": jax.__version__,
+            "curve": {"frames": [a / fns["n_agents"] for a in agent_steps],
+                      "agent_steps": agent_steps,
+                      "return": [None if not np.isfinite(v) else float(v)
+                                 for v in curve["episode_return"][i]],
+                      "kind": "training episodes (stochastic actions), mean over the episodes "
+                              "that ended in each update"},
+            "losses": {k: curve[k][i].astype(float).tolist()
+                       for k in ("policy_loss", "value_loss", "entropy", "approx_kl")},
+            "weights": "params.npz",
+        }
+        if args.eval_episodes and not args.scenario.startswith("jaxmarl:"):
+            t0 = time.time()
+            result.update(_evaluate(args, kw, run_dir))
+            result["eval_s"] = time.time() - t0
+        result["written"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        atomic_write_text(run_dir / "result.json", json.dumps(result, indent=1))
+        results[s] = result
+        ev = result.get("episodes", {}).get(str(args.n_agents))
+        tail = f", evaluation return {np.mean([r['return'] for r in ev]):.2f}" if ev else ""
+        print(f"jax_ppo: {run_dir}{tail}", file=sys.stderr)
+    ckpt.unlink(missing_ok=True)
+    if trained:
+        print(f"jax_ppo: {len(todo)} seed(s) x {updates * fns['agent_steps_per_update']} "
+              f"agent-steps; this invocation trained {trained} in {wall:.1f} s on {n_dev} "
+              f"device(s) ({per_dev} seed(s) each): {trained / wall:.0f} agent-steps/s",
+              file=sys.stderr)
+    return [results[s] for s in seeds]
+
+
+def _progress(args: Args, total: int, done: int, desc: str):
+    if not args.progress:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, initial=done, desc=desc, unit=" agent-steps", unit_scale=True,
+                file=sys.stderr, dynamic_ncols=True)
+
+
+def _evaluate(args: Args, kw: dict, run_dir: Path) -> dict:
+    """The card's evaluation of one run at its own n: ``train.evaluate`` episodes on seeds
+    1000, 1001, ... and the positions of episode 1000."""
+    import warnings
+
+    import swarm_marl
+    from train.evaluate import PolicySpec, evaluate
+
+    spec = PolicySpec(f"jax:{run_dir}")
+    seeds = list(range(EVAL_SEED0, EVAL_SEED0 + args.eval_episodes))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rows = evaluate(args.scenario, [spec], seeds, kw, progress=False)
+        env = swarm_marl.parallel_env(args.scenario, **kw)
+        obs, _ = env.reset(seed=EVAL_SEED0)
+        act = spec.build(env, EVAL_SEED0)
+        traj = [env.positions]
+        while env.agents:
+            obs, *_ = env.step(act({a: obs[a] for a in env.agents}))
+            traj.append(env.positions)
+        env.close()
+    label = f"jax_{args.algorithm}/{MODEL}"
+    for r in rows:
+        r["policy"] = label
+    buf = io.BytesIO()
+    np.savez_compressed(buf, positions=np.stack(traj), seed=np.array(EVAL_SEED0))
+    atomic_write(run_dir / "trajectory.npz", lambda f: f.write(buf.getvalue()))
+    n = str(kw["n_agents"])
+    return {"episodes": {n: rows}, "env_kwargs": {n: kw},
+            "eval_fp": {"eval_episodes": args.eval_episodes, "eval_seed0": EVAL_SEED0}}
+
+
+if __name__ == "__main__":
+    try:
+        main()
+    except ValueError as exc:  # a bad setting: the message names it
+        sys.exit(f"jax_ppo: {exc}")
