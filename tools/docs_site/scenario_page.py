@@ -26,7 +26,7 @@ import warnings
 import numpy as np
 
 from tools.docs_site import rst
-from tools.docs_site.media import best_law
+from tools.docs_site.media import EPISODE, best_law
 from tools.docs_site.params import ParamRow, _num, param_rows
 
 __all__ = ["MEDIA_DIR", "ScenarioDoc", "index_markdown", "scenario_markdown"]
@@ -221,7 +221,9 @@ def scenario_markdown(name: str) -> str:
     out = [f"# {name}", "", f"*{doc_links(rst.inline(doc.title))}*", ""]
     caption_law = f"the `{law}` law" if law else "no analytic law"
     if law:
-        out += [_table([f"{caption_law} (seed {0})", "`random` from the same start"],
+        steps = EPISODE.get(name, (200, 10))[0]
+        out += [_table([f"{caption_law} (seed {0}, {steps} steps)",
+                        f"`random` from the same start, after {steps} steps"],
                        [[f"![{name} under {law}]({MEDIA_DIR}/{name}.gif)",
                          f"![{name} under random]({MEDIA_DIR}/{name}_random.png)"]]), ""]
     info = [
@@ -237,7 +239,7 @@ def scenario_markdown(name: str) -> str:
         ["Reward terms (default weights)", weights],
         ["Analytic baselines", ", ".join(f"`{b}`" for b, _ in laws) or "none"],
     ]
-    out += [_table(["", ""], info), ""]
+    out += [_table(["at a glance", ""], info), ""]
     intro = [doc.preamble] if doc.preamble.strip() else []
     out += ["## Description", "", doc_links(rst.to_markdown("\n\n".join(
         intro + [doc.sections.get("Description", "")]))), ""]
