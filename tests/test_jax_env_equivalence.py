@@ -71,36 +71,34 @@ class DrawsRng:
 
 
 @lru_cache(maxsize=None)
-def _engine(scenario: str, config: tuple):
-    """``(env, jitted scenario step)`` per configuration, shared by the examples."""
-    env = jax_env(scenario, **_thaw(config))
-    sc = env.scenario
-    return env, jax.jit(sc.step)
-
-
-def _thaw(config: tuple) -> dict:
-    return {k: (dict(v) if isinstance(v, tuple) and v and isinstance(v[0], tuple) else v)
-            for k, v in config}
-
-
-def _freeze(config: dict) -> tuple:
-    return tuple(sorted((k, tuple(sorted(v.items())) if isinstance(v, dict) else v)
-                        for k, v in config.items()))
+def _engine(case: str):
+    """``(env, jitted scenario step)`` of a case of :data:`CASES`, shared by its examples."""
+    env = jax_env(case.split("-")[0], **CASES[case])
+    return env, jax.jit(env.scenario.step)
 
 
 def _f32(x):
     return np.asarray(x, np.float64).astype(np.float32).astype(np.float64)
 
 
-def _random_state(np_sc, seed: int, squeeze: float, dead: tuple, t: int) -> SwarmState:
-    """A numpy state of one swarm: a seeded start, squeezed about its barycenter, random
-    velocities and headings, some robots dead; float32-representable."""
+def _random_state(np_sc, seed: int, squeeze: float, shift: float, dead: tuple,
+                  t: int) -> SwarmState:
+    """A numpy state of one swarm: a seeded start, squeezed about its barycenter and moved by
+    ``shift`` of the way to the goal (or around the path), random velocities and headings, some
+    robots dead; float32-representable."""
     rng = np.random.default_rng(seed)
     st0 = np_sc.initial_state(rng, 1)
     p = np_sc.params
     n, d = p.n_agents, p.dim
     c = st0.pos.mean(axis=1, keepdims=True)
-    pos = _f32(c + squeeze * (st0.pos - c))
+    pos = c + squeeze * (st0.pos - c)
+    if getattr(p, "goal", None) is not None:
+        pos = pos + shift * (np.asarray(p.goal) - np.asarray(p.start_center))
+    elif getattr(p, "path", None) is not None:
+        # to the path point ahead of the start (the path obstacle sits there)
+        target = p.path.point(p.start_abscissa + 10.0 * shift)
+        pos = pos + shift * (target - c[0, 0])
+    pos = _f32(pos)
     vel = _f32(rng.uniform(-p.max_speed, p.max_speed, (1, n, d)) / math.sqrt(d))
     alive = np.ones((1, n), bool)
     for i in dead:
@@ -118,6 +116,17 @@ def _random_state(np_sc, seed: int, squeeze: float, dead: tuple, t: int) -> Swar
     if "faults" in extras:
         h = rng.normal(size=(1, n, d))
         extras["faults"][:, :, 0, :] = _f32(h / np.linalg.norm(h, axis=-1, keepdims=True))
+    if "path_s" in extras:  # the virtual target off the barycenter's foot point
+        extras["path_s"] = _f32(extras["path_s"] + rng.uniform(-3.0, 3.0, 1))
+        extras["path_psi_hat"] = _f32(extras["path_psi_hat"] + rng.uniform(-1.0, 1.0, 1))
+    if "outbox" in extras:  # messages in flight
+        bound = min(p.message_bound, 100.0)
+        for k in ("outbox", "message_ring"):
+            if k in extras:
+                extras[k] = _f32(rng.uniform(-bound, bound, extras[k].shape))
+        if "sent_ring" in extras:
+            extras["sent_ring"] = rng.random(extras["sent_ring"].shape) < 0.7
+        extras["delivered"] = extras["adjacency"] * (rng.random(extras["adjacency"].shape) < 0.7)
     vel[~alive] = 0.0
     return SwarmState(pos, vel, alive, np.array([t], np.int64), extras)
 
@@ -136,6 +145,33 @@ def _well_posed(np_sc, new: SwarmState) -> bool:
     for i in range(n):
         row = np.sort(dist[i][off[i] & (dist[i] <= p.visibility_radius)])
         if row.size > 1 and np.min(np.diff(row)) < MARGIN:
+            return False
+    if hasattr(np_sc, "obstacle_set"):
+        _, sd = np_sc.obstacle_set(new).query(new.pos)
+        sd = sd[0]
+        for edge in (0.0, p.obstacle_range):
+            if np.any(np.abs(sd - edge) < MARGIN):
+                return False
+        srt = np.sort(sd, axis=-1)
+        if srt.shape[-1] > 1 and np.min(np.diff(srt, axis=-1)) < MARGIN:
+            return False
+    if hasattr(np_sc, "comm_adjacency") and p.comm_topology == "position":
+        links = {k: new.extras[k] for k in ("ranges", "link_weights", "shadowing")}
+        if p.link_model == "range":
+            edge = dist - new.extras["ranges"][0][None, :]
+        else:
+            ne, d0 = p.path_loss_exponent, 0.1
+            edge = (10 * ne * np.log10(new.extras["ranges"][0] / d0)[None, :]
+                    - 10 * ne * np.log10(np.maximum(dist, d0) / d0) + links["shadowing"][0])
+        if np.any(np.abs(edge[off]) < MARGIN):
+            return False
+    goal = getattr(p, "goal", None)
+    if goal is not None and not hasattr(p, "path"):
+        xb = new.pos[0][new.alive[0]].mean(axis=0)
+        if abs(np.linalg.norm(xb - np.asarray(goal)) - p.goal_radius) < MARGIN:
+            return False
+        if np.any(np.abs(np.linalg.norm(new.pos[0] - np.asarray(goal), axis=-1)
+                         - p.goal_radius) < MARGIN):
             return False
     return True
 
@@ -160,14 +196,14 @@ def _angle_close(name, got, want):
     np.testing.assert_allclose(diff, 0.0, atol=1e-4, err_msg=name)
 
 
-def check_step(scenario: str, config: dict, seed: int, squeeze: float, dead: tuple, t: int,
+def check_step(case: str, seed: int, squeeze: float, shift: float, dead: tuple, t: int,
                actions_u: np.ndarray, key_seed: int) -> None:
     """One step from the same state in both engines, every output compared."""
-    env, step = _engine(scenario, _freeze(config))
+    env, step = _engine(case)
     sc = env.scenario
     np_sc = sc.np
     p = np_sc.params
-    state = _random_state(np_sc, seed, squeeze, dead, t)
+    state = _random_state(np_sc, seed, squeeze, shift, dead, t)
     lo, hi = sc.action_low.astype(np.float64), sc.action_high.astype(np.float64)
     act = _f32(lo + (hi - lo) * actions_u[: p.n_agents * sc.action_size].reshape(
         1, p.n_agents, sc.action_size))
@@ -186,7 +222,7 @@ def check_step(scenario: str, config: dict, seed: int, squeeze: float, dead: tup
     assert set(got.state.extras) == set(want.state.extras)
     for k, v in want.state.extras.items():
         g = sc.extras_to_numpy({k: np.asarray(got.state.extras[k])})[k]
-        if k == "heading":
+        if k in ("heading", "path_psi_hat"):
             _angle_close(k, g, v[0])
         else:
             _close(f"extras[{k!r}]", g, v[0])
@@ -213,6 +249,7 @@ def _example(n: int):
     return st.tuples(
         st.integers(0, 2**31 - 1),                               # numpy start seed
         st.sampled_from([1.0, 0.35, 0.08, 1.6]),                 # squeeze of the start
+        st.sampled_from([0.0, 0.3, 0.5, 0.7]),                   # shift towards the goal
         st.lists(st.integers(0, n - 1), max_size=3).map(tuple),  # dead robots
         st.integers(0, 40),                                      # step counter
         st.integers(0, 2**31 - 1),                               # action seed
@@ -220,13 +257,13 @@ def _example(n: int):
     )
 
 
-def run_equivalence(scenario: str, config: dict, example) -> None:
-    seed, squeeze, dead, t, act_seed, key_seed = example
-    env, _ = _engine(scenario, _freeze(config))
+def run_equivalence(case: str, example) -> None:
+    seed, squeeze, shift, dead, t, act_seed, key_seed = example
+    env, _ = _engine(case)
     size = env.scenario.n * env.scenario.action_size
-    u = np.random.default_rng(act_seed).uniform(-0.1, 1.1, size)  # some outside the bounds
+    u = np.random.default_rng(act_seed).uniform(-0.1, 1.1, size)  # some at the bounds
     u = np.clip(u, 0.0, 1.0)
-    check_step(scenario, config, seed, squeeze, dead, t, u, key_seed)
+    check_step(case, seed, squeeze, shift, dead, t, u, key_seed)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -238,6 +275,51 @@ CASES = {
     "aggregation-unicycle": {"n_agents": 6, "dynamics": "unicycle", "saturation": "smooth"},
     "aggregation-unicycle-body": {"n_agents": 6, "dynamics": "unicycle", "body_frame": True,
                                   "reverse": False},
+    "obstacles": {"n_agents": 6},
+    "obstacles-points-unicycle": {"n_agents": 5, "max_obstacle_points": 3, "n_discs": 3,
+                                  "n_walls": 2, "dynamics": "unicycle", "body_frame": True},
+    "obstacles-clustered": {"n_agents": 5, "obstacle_layout": "clustered",
+                            "max_obstacle_points": 2},
+    "obstacles-fixed-3d": {"n_agents": 5, "dim": 3, "obstacles": {
+        "disc_centers": [[6.0, 0.0, 0.0]], "disc_radii": [1.0],
+        "box_lows": [[8.0, -1.0, -1.0]], "box_highs": [[9.0, 1.0, 0.5]],
+        "wall_starts": [[5.0, 2.0, 0.0]], "wall_ends": [[7.0, 3.0, 0.0]],
+        "wall_half_widths": [0.2]}},
+    "path_following": {"n_agents": 6},
+    "path_following-obstacle-unicycle": {"n_agents": 5, "dynamics": "unicycle",
+                                         "path_obstacle": {"radius": 1.5, "offset": 0.5}},
+    "path_following-line-body": {"n_agents": 5, "path": {"kind": "line", "heading": 0.3},
+                                 "dynamics": "unicycle", "body_frame": True,
+                                 "path_obstacle": {"s": 6.0}},
+    "path_following-lemniscate": {"n_agents": 5, "path": {"kind": "lemniscate",
+                                                         "form": "bernoulli"}},
+    "path_following-waypoints": {"n_agents": 5, "path": {
+        "kind": "waypoints", "points": [[0, 0], [12, 0], [12, 9], [0, 6]], "closed": True}},
+    "rendezvous": {"n_agents": 6},
+    "rendezvous-measurement-delay-loss": {"n_agents": 5, "target": "measurement",
+                                          "measurement_dim": 2, "message_delay": 2,
+                                          "packet_loss": 0.3, "max_in_neighbors": 2},
+    "rendezvous-position-pathloss-unicycle": {"n_agents": 5, "comm_topology": "position",
+                                              "link_model": "path_loss", "packet_loss": 0.5,
+                                              "dynamics": "unicycle", "message_size": 3},
+    "rendezvous-adjacency-3d": {"n_agents": 4, "dim": 3, "message_size": 2, "adjacency": [
+        [0, 0.5, 0, 0], [0, 0, 0.5, 0.5], [0, 0, 0, 1.0], [0.25, 0.5, 0, 0]]},
+    # faults: failures, actuation and sensing noise, field of view
+    "aggregation-faults-drift": {"n_agents": 6, "faults": {
+        "failure_rate": 0.3, "failure_times": [3, -1, 0, -1, 5, -1], "failure_mode": "drift",
+        "max_failures": 3, "actuation_noise": 0.2, "position_noise": 0.1,
+        "range_noise_db": 3.0}},
+    "aggregation-faults-box-fov": {"n_agents": 6, "saturation": "box", "faults": {
+        "failure_rate": 0.1, "actuation_noise": 0.3, "min_speed": 0.4,
+        "field_of_view": 2.5}},
+    "obstacles-faults-unicycle-fov": {"n_agents": 5, "dynamics": "unicycle", "faults": {
+        "field_of_view": 3.5, "position_noise": 0.2, "failure_times": [2, 2, -1, -1, -1],
+        "failure_mode": "drift"}},
+    "path_following-faults": {"n_agents": 5, "faults": {
+        "failure_rate": 0.2, "min_speed": 0.2, "range_noise_db": 6.0}},
+    "rendezvous-faults": {"n_agents": 5, "packet_loss": 0.2, "faults": {
+        "failure_rate": 0.2, "actuation_noise": 0.1, "position_noise": 0.05,
+        "field_of_view": 4.0}},
 }
 
 
@@ -245,4 +327,4 @@ CASES = {
 @SETTINGS
 @given(example=_example(8))
 def test_step_matches_numpy(case, example):
-    run_equivalence(case.split("-")[0], CASES[case], example)
+    run_equivalence(case, example)

@@ -245,6 +245,12 @@ class SwarmJaxEnv(_Base if HAVE_JAXMARL else _FallbackBase):
         state = EnvState(new, out.obs, finished, done, new.t)
         return self._obs_dict(out.obs), state, rewards, dones, infos
 
+    @partial(jax.jit, static_argnums=(0,))
+    def observe_state(self, swarm: SwarmState, key) -> jnp.ndarray:
+        """The observations ``(N, D)`` of a scenario state (sensing noise drawn from ``key``)."""
+        sc = self.scenario
+        return sc.observe(swarm, sc.perceive(swarm), key)
+
     def get_obs(self, state: EnvState):
         """The observations held in ``state`` ``{agent: (D,)}``."""
         return self._obs_dict(state.obs)

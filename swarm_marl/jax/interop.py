@@ -37,7 +37,7 @@ def state_from_numpy(env: SwarmJaxEnv, state: NumpySwarmState, index: int = 0,
                        jnp.asarray(state.vel[index], jnp.float32),
                        jnp.asarray(state.alive[index], bool),
                        jnp.int32(state.t[index]), extras)
-    obs = sc.observe(swarm, sc.perceive(swarm), jax.random.key(0) if key is None else key)
+    obs = env.observe_state(swarm, jax.random.key(0) if key is None else key)
     fin = ~swarm.alive if finished is None else jnp.asarray(finished, bool)
     return EnvState(swarm, obs, fin, jnp.bool_(False), swarm.t)
 
