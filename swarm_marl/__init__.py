@@ -10,7 +10,7 @@ Quick use::
 from swarm_marl.envs.factory import env, parallel_env, raw_env
 from swarm_marl.envs.registration import register_all as _register_all
 from swarm_marl.envs.sb3 import sb3_vec_env
-from swarm_marl.scenarios import get_scenario, make_scenario, scenario_names
+from swarm_marl.scenarios import get_scenario, make_scenario, scenario_names, scenario_versions
 
 __version__ = "0.1.0"
 
@@ -41,4 +41,4 @@ def jax_env(scenario="aggregation", **config):
 
 
 __all__ = ["__version__", "env", "get_scenario", "jax_env", "make_scenario", "parallel_env",
-           "raw_env", "sb3_vec_env", "scenario_names", "torchrl_env"]
+           "raw_env", "sb3_vec_env", "scenario_names", "scenario_versions", "torchrl_env"]

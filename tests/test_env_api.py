@@ -53,19 +53,24 @@ def test_aec_api(name):
     api_test(swarm_marl.env(name, **SMALL), num_cycles=30)
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_max_cycles_on_versioned_module(name):
-    mod = importlib.import_module(f"swarm_marl.envs.{name}_v0")
+def _versioned_modules():
+    return [(name, v) for name in NAMES for v in swarm_marl.scenario_versions(name)]
+
+
+@pytest.mark.parametrize("name,version", _versioned_modules())
+def test_max_cycles_on_versioned_module(name, version):
+    mod = importlib.import_module(f"swarm_marl.envs.{name}_v{version}")
     max_cycles_test(mod)
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_versioned_module_api(name):
-    mod = importlib.import_module(f"swarm_marl.envs.{name}_v0")
+@pytest.mark.parametrize("name,version", _versioned_modules())
+def test_versioned_module_api(name, version):
+    mod = importlib.import_module(f"swarm_marl.envs.{name}_v{version}")
     par = mod.parallel_env(max_cycles=200)
     assert isinstance(par, SwarmParallelEnv)
     assert par.max_cycles == 200 and par.params.max_cycles == 200
-    assert par.metadata["name"] == f"{name}_v0"
+    assert par.metadata["name"] == f"{name}_v{version}"
+    assert par.scenario.version == version
     aec = mod.env()
     aec.reset(seed=0)
     assert aec.agents == aec.possible_agents
@@ -73,6 +78,14 @@ def test_versioned_module_api(name):
     raw.reset(seed=0)
     assert len(raw.agents) == 6
     assert "name" in raw.metadata
+
+
+def test_the_bare_name_is_the_latest_version():
+    for name in NAMES:
+        versions = swarm_marl.scenario_versions(name)
+        assert swarm_marl.get_scenario(name) is swarm_marl.get_scenario(f"{name}_v{versions[-1]}")
+    with pytest.raises(ValueError, match="no version 9"):
+        swarm_marl.get_scenario("aggregation_v9")
 
 
 def test_aggregation_module_and_registry():
@@ -85,7 +98,7 @@ def test_aggregation_module_and_registry():
     assert env.scenario.name == "aggregation" and len(obs) == 10
     assert callable(aggregation_v0.raw_env) and callable(aggregation_v0.env)
     assert set(aggregation_v0.__all__) == {"env", "parallel_env", "raw_env"}
-    assert swarm_marl.get_scenario("aggregation") is type(env.scenario)
+    assert swarm_marl.get_scenario("aggregation_v0") is type(env.scenario)
 
 
 # --------------------------------------------------------------------- spaces and state

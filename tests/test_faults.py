@@ -19,6 +19,7 @@ from swarm_marl.core.faults import (
 )
 from swarm_marl.envs.batched import BatchedSwarmEnv, concat_states
 from swarm_marl.scenarios import SwarmState, make_scenario
+from swarm_marl.scenarios.base import SUCCESS_STREAK_KEY, SUCCESS_VIOLATED_KEY
 
 
 def rollout(n=8, steps=40, seed=0, **kw):
@@ -200,7 +201,8 @@ def test_fault_state_is_one_typed_extras_entry():
     sc = make_scenario("aggregation", n_agents=5, faults={"field_of_view": 2.0})
     assert isinstance(sc.faults, FaultLayer)
     state, _, _ = sc.reset(np.random.default_rng(0), 3)
-    assert list(state.extras) == [FAULT_STATE_KEY]
+    # the fault layer's state is one entry beside the success counters every scenario keeps
+    assert sorted(state.extras) == sorted([FAULT_STATE_KEY, SUCCESS_STREAK_KEY, SUCCESS_VIOLATED_KEY])
     assert state.extras[FAULT_STATE_KEY].shape == (3, 5, 2, 2)
     fs = FaultState.read(state.extras)
     np.testing.assert_array_equal(fs.heading, np.broadcast_to([1.0, 0.0], (3, 5, 2)))

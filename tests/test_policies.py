@@ -323,9 +323,9 @@ def test_saturated_aggregation_warns_when_slots_can_truncate_the_sum():
         warnings.simplefilter("error", BaselineWarning)
         baselines.make("virtual_robot", default)                 # the closest point is all it needs
         enough = swarm_marl.parallel_env("obstacles", n_agents=8, max_neighbors=7,
-                                         max_obstacle_points=5)  # 4 discs + 1 wall
+                                         max_obstacle_points=8)  # 6 discs + 2 walls
         pol = baselines.make("saturated_aggregation", enough)
-    assert pol.obstacle_slots == 5
+    assert pol.obstacle_slots == 8
 
 
 @needs("path_following")

@@ -28,9 +28,10 @@ def test_gymnasium_id_passes_checkers(name):
 
 
 def test_gym_id_naming_and_team_reward_matches_parallel_env():
-    assert gym_id("aggregation") == "SwarmMARL/Aggregation-v0"
+    assert gym_id("aggregation") == "SwarmMARL/Aggregation-v1"
+    assert gym_id("aggregation_v0") == "SwarmMARL/Aggregation-v0"
     start = np.array([[0.0, 0.0], [1.0, 0.3], [0.2, 1.4], [1.5, 1.2]])
-    g = gymnasium.make("SwarmMARL/Aggregation-v0", n_agents=4).unwrapped
+    g = gymnasium.make("SwarmMARL/Aggregation-v1", n_agents=4).unwrapped
     p = swarm_marl.parallel_env("aggregation", n_agents=4)
     og, _ = g.reset(seed=3, options={"initial_positions": start})
     op, _ = p.reset(seed=3, options={"initial_positions": start})

@@ -69,9 +69,11 @@ def test_reset_and_step_shapes_dtypes_and_spaces(rng):
         assert all(venv.observation_space.contains(o) for o in obs)
         assert np.isfinite(rew).all()
         for k, info in enumerate(infos):
-            # lean infos: only what SB3 reads, and only on the steps a slot is done
-            assert set(info) <= {"terminal_observation", "TimeLimit.truncated", "episode"}
-            assert bool(info) == bool(dones[k])
+            # lean infos: the slot's cost, and what SB3 reads only on the steps it is done
+            assert isinstance(info["cost"], float) and info["cost"] >= 0
+            extra = set(info) - {"cost"}
+            assert extra <= {"terminal_observation", "TimeLimit.truncated", "episode"}
+            assert bool(extra) == bool(dones[k])
             if dones[k]:
                 assert isinstance(info["TimeLimit.truncated"], bool)
         # the terms and metrics as arrays on the VecEnv

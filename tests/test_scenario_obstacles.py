@@ -505,9 +505,9 @@ def test_more_sensed_obstacles_than_slots_keeps_the_nearest():
 
 
 def test_slot_zero_is_the_v0_observation_and_nothing_else_changes(rng):
-    kw = dict(n_agents=8, n_discs=8, n_walls=2)
-    one = make_scenario("obstacles", **kw)
-    many = make_scenario("obstacles", max_obstacle_points=5, **kw)
+    kw = dict(n_agents=8, n_discs=8, n_walls=2)  # the v0 scene this was measured on
+    one = make_scenario("obstacles_v0", **kw)
+    many = make_scenario("obstacles_v0", max_obstacle_points=5, **kw)
     s1, _, _ = one.reset(np.random.default_rng(2), 3)
     s5, _, _ = many.reset(np.random.default_rng(2), 3)
     sensed = 0

@@ -553,9 +553,9 @@ def test_laws_aggregate_unicycles_near_the_single_integrator_equilibrium(law):
     the axles move along (uᵀh) h, not u, and a weak starting link can break (1 of 32 swarms
     at n = 10, against 0 of 32 single integrators); such a swarm aggregates in two parts, so
     the comparison is over the swarms that stay connected (at least 3 of these 4)."""
-    kw = {"n_agents": 10, "max_neighbors": 9}
-    _, si = _run("aggregation", law, 2000, **kw)
-    eng, uni = _run("aggregation", law, 2000, **kw, **UNI)
+    kw = {"n_agents": 10, "max_neighbors": 9}  # the exponential law, as measured (v0 defaults)
+    _, si = _run("aggregation_v0", law, 2000, **kw)
+    eng, uni = _run("aggregation_v0", law, 2000, **kw, **UNI)
     assert np.all(si["components"] == 1)
     kept = (uni["components"] == 1).all(axis=0)
     assert kept.sum() >= 3

@@ -96,6 +96,24 @@ class Interaction:
         return self.family == "exponential"
 
     # -- scalar profiles (broadcast over any shape of ρ) -----------------------------------
+    def swarm_radius_bound(self, n: int | np.ndarray) -> tuple[str, np.ndarray]:
+        """The radius the thesis' theorems give n robots on the complete graph with linear
+        attraction g_a = a: ``(metric, bound)``.
+
+        * bounded repulsion (A3, ``exponential``): every robot ends in the ball of radius
+          (n - 1)β/(n a) around x̄ (Thm 3.2.2, the sharper radius of docs/theory.md §3.2), so the
+          metric is ``"radius_max"``;
+        * unbounded repulsion (A3b, ``inverse_square``): the rms deviation is at most, and at
+          every equilibrium exactly, sqrt((n - 1) b / (2 n a)) (Thm 3.2.3 with equality), so
+          the metric is ``"radius_rms"``.
+
+        ``n`` may be an array (alive robots per swarm); n < 2 gives 0.
+        """
+        n = np.maximum(np.asarray(n, dtype=float), 1.0)
+        if self.bounded_repulsion:
+            return "radius_max", (n - 1.0) * self.beta / (n * self.a)
+        return "radius_rms", np.sqrt((n - 1.0) * self.b / (2.0 * n * self.a))
+
     def g_a(self, rho: np.ndarray) -> np.ndarray:
         """Attraction gain ``g_a(ρ) = a``."""
         return np.full_like(np.asarray(rho, dtype=float), self.a)

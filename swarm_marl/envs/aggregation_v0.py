@@ -1,9 +1,10 @@
-"""``aggregation`` v0 as a PettingZoo-style module: ``env()``, ``parallel_env()``, ``raw_env()``.
+"""``aggregation`` v0 (the earlier defaults, kept exactly) as a PettingZoo-style module.
 
-See :mod:`swarm_marl.scenarios.aggregation` for the full description.
+``env()``, ``parallel_env()`` and ``raw_env()``; see :mod:`swarm_marl.scenarios.aggregation`
+for the full description.
 """
 
 from swarm_marl.envs._versioned import versioned
 
-env, parallel_env, raw_env = versioned("aggregation")
+env, parallel_env, raw_env = versioned("aggregation_v0")
 __all__ = ["env", "parallel_env", "raw_env"]

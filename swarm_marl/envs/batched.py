@@ -140,6 +140,11 @@ class BatchedStep:
         saturated: ``(B, N)`` agents whose command hit the actuator limit.
         graph: the post-step :class:`~swarm_marl.core.LocalGraph` (λ2 and the dense matrices
             are computed from it only when read).
+        cost: ``(B, N)`` safety cost of the step (the sum of ``cost_terms``; 0 for slots
+            inactive in this step); never part of ``reward`` (docs/theory.md §7.7).
+        cost_terms: the cost components ``{name: (B, N)}`` (same masking).
+        success: ``(B,)`` the scenario's success criterion after the step (before any reset).
+        episode_cost: ``(B, N)`` each agent's cost so far, this step included (before reset).
     """
 
     obs: np.ndarray
@@ -157,6 +162,10 @@ class BatchedStep:
     metrics: dict[str, np.ndarray]
     saturated: np.ndarray
     graph: LocalGraph | None = None
+    cost: np.ndarray | None = None
+    cost_terms: dict[str, np.ndarray] | None = None
+    success: np.ndarray | None = None
+    episode_cost: np.ndarray | None = None
 
     def swarm_metrics(self) -> list[dict[str, float]]:
         """The metrics as one dict of Python scalars per swarm (length B)."""
@@ -233,6 +242,7 @@ class BatchedSwarmEnv:
         self._finished = np.zeros(shape, bool)
         self._terminated = np.zeros(shape, bool)
         self._return = np.zeros(shape)
+        self._cost = np.zeros(shape)
         self._length = np.zeros(shape, np.int64)
         self._sat_count = np.zeros(shape)
         self._warned_clip = False
@@ -394,6 +404,7 @@ class BatchedSwarmEnv:
         self._terminated = self._terminated.copy()
         self._terminated[idx] = ~sub.alive
         self._return[idx] = 0.0
+        self._cost[idx] = 0.0
         self._length[idx] = 0
         self._sat_count[idx] = 0.0
         return obs
@@ -484,7 +495,12 @@ class BatchedSwarmEnv:
         res = self.scenario.step(state, act, self._noise_rng)
         new = res.state
         reward = res.reward if all_active else np.where(active, res.reward, 0.0)
+        cost, cost_terms = res.cost, res.cost_terms
+        if not all_active:
+            cost = np.where(active, cost, 0.0)
+            cost_terms = {k: np.where(active, v, 0.0) for k, v in cost_terms.items()}
         self._return += reward
+        self._cost += cost
         self._length += active
         self._sat_count += res.saturated
         terminated = res.terminated | ~new.alive
@@ -503,13 +519,15 @@ class BatchedSwarmEnv:
         any_done = bool(done.any())
         if any_done:
             ep_return, ep_length = self._return.copy(), self._length.copy()
+            ep_cost = self._cost.copy()
         else:
-            ep_return, ep_length = self._return, self._length
+            ep_return, ep_length, ep_cost = self._return, self._length, self._cost
         out = BatchedStep(obs=obs, reward=reward, terminated=terminated, truncated=truncated,
                           done=done, final_obs=final_obs, active=active, alive=new.alive.copy(),
                           episode_return=ep_return, episode_length=ep_length,
                           swarm_length=new.t, terms=res.terms, metrics=res.metrics,
-                          saturated=res.saturated, graph=res.graph)
+                          saturated=res.saturated, graph=res.graph, cost=cost,
+                          cost_terms=cost_terms, success=res.success, episode_cost=ep_cost)
         if any_done and self.autoreset:
             idx = np.flatnonzero(done)
             out.swarm_length = new.t.copy()

@@ -52,7 +52,7 @@ from swarm_marl.scenarios import get_scenario
 __all__ = ["SwarmTask", "SwarmTaskClass", "gnn_config", "radius_edges"]
 
 #: keys of the env's agent group that are not observations of the robot
-NOT_OBSERVED = ("pos", "vel", "heading", "info")
+NOT_OBSERVED = ("pos", "vel", "heading", "info", "cost")
 
 
 class SwarmTaskClass(TaskClass):

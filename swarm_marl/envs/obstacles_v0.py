@@ -1,9 +1,10 @@
-"""``obstacles`` v0 as a PettingZoo-style module: ``env()``, ``parallel_env()``, ``raw_env()``.
+"""``obstacles`` v0 (the earlier defaults, kept exactly) as a PettingZoo-style module.
 
-See :mod:`swarm_marl.scenarios.obstacles` for the full description.
+``env()``, ``parallel_env()`` and ``raw_env()``; see :mod:`swarm_marl.scenarios.obstacles`
+for the full description.
 """
 
 from swarm_marl.envs._versioned import versioned
 
-env, parallel_env, raw_env = versioned("obstacles")
+env, parallel_env, raw_env = versioned("obstacles_v0")
 __all__ = ["env", "parallel_env", "raw_env"]

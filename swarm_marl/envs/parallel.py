@@ -39,9 +39,10 @@ class SwarmParallelEnv(EngineView, ParallelEnv):
             ``"dict"`` (``{"self", "neighbors", "mask"}`` for GNN/attention policies).
         out_of_bounds: what to do with finite actions outside ``[-1, 1]``: ``"clip"`` (clip and
             warn once) or ``"error"``. NaN/inf actions always raise.
-        agent_infos: ``False`` (default, lean): infos are empty dicts and the step's numbers
-            are arrays on the env, :attr:`reward_terms` ``{term: (n,)}`` and :attr:`metrics`
-            (computed only when read); ``True``: every agent's info also holds
+        agent_infos: ``False`` (default, lean): each agent's info holds only its safety
+            ``cost`` of the step (one float) and the step's other numbers are arrays on the
+            env, :attr:`reward_terms` ``{term: (n,)}``, :attr:`costs`, :attr:`cost_terms` and
+            :attr:`metrics` (computed only when read); ``True``: every agent's info also holds
             ``reward_terms`` (its own unweighted terms), ``metrics`` (the swarm's metrics: one
             dict, shared by all agents' infos), ``saturated`` and ``saturation_rate``.
         **params: scenario parameters (validated; see the scenario's docstring).
@@ -108,6 +109,28 @@ class SwarmParallelEnv(EngineView, ParallelEnv):
         """The last step's swarm metrics ``{name: float}``."""
         return self._last().swarm_metrics()[0]
 
+    @property
+    def costs(self) -> np.ndarray:
+        """The last step's safety cost per agent ``(n,)`` (every slot; 0 for robots that did
+        not act), kept out of the reward (docs/theory.md §7.7)."""
+        return self._last().cost[0]
+
+    @property
+    def cost_terms(self) -> dict[str, np.ndarray]:
+        """The last step's cost components ``{name: (n,)}`` (they sum to :attr:`costs`)."""
+        return {k: v[0] for k, v in self._last().cost_terms.items()}
+
+    @property
+    def episode_cost(self) -> float:
+        """The cost summed over the episode's steps and robots so far."""
+        return float(self._last().episode_cost[0].sum())
+
+    @property
+    def success(self) -> bool:
+        """Whether the episode meets the scenario's success criterion now (read it after the
+        final step; see the scenario's docstring)."""
+        return bool(self.scenario.success(self.engine.state)[0])
+
     def lambda2(self) -> float:
         """λ2 of the current proximity graph, computed now (never part of a step)."""
         return float(self.engine.lambda2()[0])
@@ -155,15 +178,17 @@ class SwarmParallelEnv(EngineView, ParallelEnv):
         rewards = dict(zip(agents, [reward[i] for i in idx])) if not full else dict(zip(agents, reward))
         terminations = dict(zip(agents, [term[i] for i in idx])) if not full else dict(zip(agents, term))
         truncations = dict.fromkeys(agents, trunc)
+        cost = out.cost[0].tolist()
         if self.agent_infos:
             metrics = out.swarm_metrics()[0]
             terms = out.agent_terms()[0]
             sat = out.saturated[0].tolist()
             rate = self.engine.saturation_rate[0].tolist()
-            infos = {a: {"reward_terms": terms[i], "metrics": metrics, "saturated": sat[i],
-                         "saturation_rate": rate[i]} for a, i in zip(agents, idx)}
+            infos = {a: {"cost": cost[i], "reward_terms": terms[i], "metrics": metrics,
+                         "saturated": sat[i], "saturation_rate": rate[i]}
+                     for a, i in zip(agents, idx)}
         else:
-            infos = {a: {} for a in agents}
+            infos = {a: {"cost": cost[i]} for a, i in zip(agents, idx)}
         if out.done[0]:
             self.agents = []
         elif any(term):

@@ -26,9 +26,10 @@ semantics are those of ``DummyVecEnv``):
   without a ``Monitor`` (the return is summed in float64; VecMonitor sums float32).
   ``VecMonitor`` also works and gives the same numbers, except that it reports the
   black-death stretch of an agent that finished early as one more, zero-return episode.
-* Lean infos (default): a slot's info is empty except for what SB3 reads —
-  ``terminal_observation``, ``TimeLimit.truncated`` and ``episode`` on the steps where the slot
-  is done. The reward terms and metrics stay reachable as arrays:
+* Lean infos (default): a slot's info holds its safety ``cost`` of the step (one float, never
+  part of the reward) and what SB3 reads — ``terminal_observation``, ``TimeLimit.truncated``
+  and ``episode`` (with the episode's cost as ``"c"``) on the steps where the slot is done.
+  The reward terms and metrics stay reachable as arrays:
   ``venv.reward_terms`` (``{term: (B, N)}``, unweighted), ``venv.metrics`` (``{name: (B,)}``)
   and ``venv.last_step`` (the engine's whole :class:`~swarm_marl.envs.batched.BatchedStep`) of
   the last step; slot ``k`` is ``[k // N, k % N]``. With ``agent_infos=True`` every slot's info
@@ -271,16 +272,18 @@ class _SwarmVecEnvImpl(EngineView):
             terms = [t for row in out.agent_terms() for t in row]
             trunc = out.truncated.reshape(-1).tolist()
             sat = out.saturated.reshape(-1).tolist()
-            infos = [{"metrics": dict(metrics[k // n]), "reward_terms": terms[k],
+            cost = out.cost.reshape(-1).tolist()
+            infos = [{"cost": cost[k], "metrics": dict(metrics[k // n]), "reward_terms": terms[k],
                       "saturated": sat[k], "TimeLimit.truncated": trunc[k]}
                      for k in range(n_envs)]
         else:
-            infos = [{} for _ in range(n_envs)]
+            infos = [{"cost": c} for c in out.cost.reshape(-1).tolist()]
         done_idx = np.flatnonzero(dones)
         if done_idx.size:
             was_active = out.active.reshape(-1)
             trunc_flat = out.truncated.reshape(-1)
             ret = out.episode_return.reshape(-1)
+            ep_cost = out.episode_cost.reshape(-1)
             length = out.episode_length.reshape(-1)
             elapsed = round(time.time() - self._t0, 6)
             for k in done_idx.tolist():
@@ -291,7 +294,8 @@ class _SwarmVecEnvImpl(EngineView):
                 else:
                     info["terminal_observation"] = np.zeros_like(final[k])
                 if ended[k]:
-                    info["episode"] = {"r": float(ret[k]), "l": int(length[k]), "t": elapsed}
+                    info["episode"] = {"r": float(ret[k]), "l": int(length[k]), "t": elapsed,
+                                       "c": float(ep_cost[k])}
         return obs, rewards, dones, infos
 
     def close(self) -> None:

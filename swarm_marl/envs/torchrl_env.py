@@ -22,6 +22,9 @@ key                                             shape            meaning
                                                                  swarm was truncated)
 ``"done"``, ``"terminated"``, ``"truncated"``   ``[B, 1]``       per swarm (truncated: at
                                                                  ``max_cycles``)
+``("agents", "cost")``                          ``[B, N, 1]``    the safety cost of the step (0
+                                                                 for robots that did not act;
+                                                                 never part of the reward)
 ``("agents", "info", <term>)``                  ``[B, N, 1]``    each unweighted reward term
 ``("info", <metric>)``                          ``[B, 1]``       with ``swarm_metrics=True``:
                                                                  the swarm metrics (radius,
@@ -155,6 +158,7 @@ class SwarmTorchRLEnv(EngineView, EnvBase):
             "vel": Unbounded((b, n, d), device=dev),
             **({"heading": Unbounded((b, n, 1), device=dev)} if self.scenario.unicycle else {}),
             "info": info,
+            "cost": Unbounded((b, n, 1), device=dev),
         }, shape=(b, n), device=dev)
         metrics = Composite({k: Unbounded((b, 1), device=dev) for k in self._metric_names},
                             shape=(b,), device=dev)
@@ -204,7 +208,8 @@ class SwarmTorchRLEnv(EngineView, EnvBase):
         zeros_b = np.zeros((e.num_swarms, 1), bool)
         agent_done = finished[..., None]
         group = {"observation": e.obs, "done": agent_done,
-                 "terminated": e.terminated_mask[..., None]}
+                 "terminated": e.terminated_mask[..., None],
+                 "cost": np.zeros((e.num_swarms, self.n_agents, 1), np.float32)}
         group.update(self._state_entries())
         if e.last is not None:
             group["info"] = self._terms_td(e.last)
@@ -228,6 +233,7 @@ class SwarmTorchRLEnv(EngineView, EnvBase):
         group = {"observation": out.obs,
                  "reward": out.reward[..., None].astype(np.float32),
                  "done": finished[..., None], "terminated": agent_term,
+                 "cost": out.cost[..., None].astype(np.float32),
                  "info": self._terms_td(out)}
         group.update(self._state_entries())
         td = {GROUP: group, "done": out.done[:, None], "terminated": terminated[:, None],

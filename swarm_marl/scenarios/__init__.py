@@ -15,7 +15,7 @@ from swarm_marl.scenarios.base import (
     StepResult,
     SwarmState,
 )
-from swarm_marl.scenarios.registry import get_scenario, register, scenario_names
+from swarm_marl.scenarios.registry import get_scenario, register, scenario_names, scenario_versions
 
 __all__ = [
     "MAX_NEIGHBORS_CAP",
@@ -28,6 +28,7 @@ __all__ = [
     "get_scenario",
     "register",
     "scenario_names",
+    "scenario_versions",
 ]
 
 

@@ -48,7 +48,7 @@ from typing import Any, ClassVar, Mapping, Sequence
 
 import numpy as np
 
-from swarm_marl.core import accel
+from swarm_marl.core import accel, safety
 from swarm_marl.core import rewards as R
 from swarm_marl.core._validate import check_choice, check_int, check_real
 from swarm_marl.core.context import LocalGraph
@@ -84,6 +84,11 @@ __all__ = [
 #: default number of neighbour slots is ``min(n_agents - 1, MAX_NEIGHBORS_CAP)``.
 MAX_NEIGHBORS_CAP = 16
 
+#: keys of the success counters in ``SwarmState.extras`` (per swarm ``(B,)``): the streak of
+#: steps meeting the task criterion at zero cost, and whether an episode constraint was broken
+SUCCESS_STREAK_KEY = "success_streak"
+SUCCESS_VIOLATED_KEY = "success_violated"
+
 #: allowed range of the physical scales (visibility_radius, max_speed; dt, distances ≤ SCALE_MAX)
 SCALE_MIN, SCALE_MAX = 1e-9, 1e9
 
@@ -108,12 +113,23 @@ class ScenarioParams:
         interaction: the law g used by the cohesion reward (and the baselines): an
             :class:`~swarm_marl.core.Interaction`, a dict of its fields or a family name.
         reward_weights: weights of the reward terms; missing terms keep their defaults.
-        collision_distance: two robots closer than this collide (> 0).
+        collision_distance: two robots closer than this collide (> 0): the robots' contact
+            distance (twice their body radius), used by the ``collision`` reward term and the
+            ``proximity`` safety cost; ``None`` means min(δ, r/3)/4 (δ the interaction law's
+            comfort distance, r ``visibility_radius``; 0.25 at the defaults, docs/theory.md
+            §7.7), the default of the ``*_v1`` scenarios.
+        success_window: steps W at the end of an episode over which a scenario's success
+            criterion must hold (>= 1; docs/theory.md §7.7); ``None`` means
+            ``max(1, max_cycles // 10)``, the last tenth of the episode.
         init_spread: half-side of the box the robots start in; ``None`` scales it with n so
             the initial graph has a mean degree of about ``min(n - 1, 2 ln n + 4)``.
         connected_start: resample starting positions until the proximity graph is connected
             (up to ``max_init_tries`` times, then a clear error).
-        max_init_tries: resampling budget for ``connected_start`` (>= 1).
+        separated_start: also resample starting positions until no two robots are closer
+            than ``collision_distance`` (robots cannot start inside each other; the ``*_v1``
+            scenarios' default, off in v0).
+        max_init_tries: resampling budget for ``connected_start`` and ``separated_start``
+            (>= 1).
         compute_lambda2: report λ2 in every step's metrics (an eigen-decomposition per step:
             dense up to 400 robots, sparse Lanczos above). Off by default (``None`` is the
             same as ``False``): a step then costs no eigen-decomposition, and λ2 of the current
@@ -150,9 +166,11 @@ class ScenarioParams:
     saturation: str = "norm"
     interaction: Any = None
     reward_weights: Mapping[str, float] | None = None
-    collision_distance: float = 0.25
+    collision_distance: float | None = 0.25
+    success_window: int | None = None
     init_spread: float | None = None
     connected_start: bool = True
+    separated_start: bool = False
     max_init_tries: int = 100
     compute_lambda2: bool | None = False
     faults: Any = None
@@ -190,13 +208,23 @@ class ScenarioParams:
             s("max_neighbors", check_int("max_neighbors", self.max_neighbors, low=0, high=n - 1))
         check_choice("saturation", self.saturation, SATURATIONS)
         s("interaction", make_interaction(self.interaction))
+        if self.collision_distance is None:
+            s("collision_distance",
+              min(self.interaction.delta, self.visibility_radius / 3.0) / 4.0)
+            self._mark_derived("collision_distance")
         s("collision_distance", check_real("collision_distance", self.collision_distance,
                                            low=0.0, low_open=True, high=SCALE_MAX))
+        if self.success_window is None:
+            s("success_window", max(1, self.max_cycles // 10))
+            self._mark_derived("success_window")
+        s("success_window", check_int("success_window", self.success_window, low=1,
+                                      high=self.max_cycles))
         if self.init_spread is not None:
             s("init_spread", check_real("init_spread", self.init_spread, low=0.0, low_open=True,
                                         high=SCALE_MAX))
-        if not isinstance(self.connected_start, (bool, np.bool_)):
-            raise ValueError(f"connected_start must be a bool, got {self.connected_start!r}")
+        for name in ("connected_start", "separated_start"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         s("max_init_tries", check_int("max_init_tries", self.max_init_tries, low=1))
         if self.compute_lambda2 is None:
             s("compute_lambda2", False)
@@ -218,6 +246,12 @@ class ScenarioParams:
                                      f"scenario: {sorted(weights)}")
                 weights[key] = check_real(f"reward_weights[{key!r}]", w)
         s("reward_weights", weights)
+
+    def _mark_derived(self, name: str) -> None:
+        """Record that the common field ``name`` holds its derived default (``replace``
+        derives it again from the new values unless it is given)."""
+        object.__setattr__(self, "_base_derived",
+                           getattr(self, "_base_derived", frozenset()) | {name})
 
     def _check_dynamics(self) -> None:
         """Validate ``dynamics``, ``max_turn_rate``, ``reverse`` and ``body_frame``."""
@@ -260,12 +294,14 @@ class ScenarioParams:
         """A copy with some fields changed (validated again).
 
         A ``max_neighbors`` that was the default ``min(n - 1, MAX_NEIGHBORS_CAP)`` is worked out
-        again when ``n_agents`` changes (unless ``max_neighbors`` is given too).
+        again when ``n_agents`` changes (unless ``max_neighbors`` is given too); so are a derived
+        ``collision_distance`` and ``success_window``.
         """
         if ("n_agents" in changes and "max_neighbors" not in changes
                 and self.max_neighbors == min(self.n_agents - 1, MAX_NEIGHBORS_CAP)):
             changes = dict(changes, max_neighbors=None)
-        return dataclasses.replace(self, **changes)
+        again = {k: None for k in getattr(self, "_base_derived", ()) if k not in changes}
+        return dataclasses.replace(self, **again, **changes)
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> "ScenarioParams":
@@ -457,6 +493,9 @@ class StepResult:
     metrics: Mapping[str, np.ndarray]  # a LazyMetrics: computed when first read
     saturated: np.ndarray
     graph: LocalGraph
+    cost: np.ndarray | None = None  # (B, N): Σ of the cost components (not in the reward)
+    cost_terms: dict[str, np.ndarray] = field(default_factory=dict)  # {component: (B, N)}
+    success: np.ndarray | None = None  # (B,) bool: the success criterion after this step
 
 
 # ---------------------------------------------------------------------------------------------
@@ -492,6 +531,18 @@ class Scenario:
     vector_fields: ClassVar[tuple[str, ...]] = (
         "velocity", "neighbor_rel_pos", "neighbor_rel_vel", "obstacle_rel_pos",
         "goal_direction", "guidance_velocity")
+    #: the safety-cost components of :meth:`cost_terms`, each a per-robot indicator in {0, 1}
+    #: (docs/theory.md §7.7); the docs list them from here
+    COST_COMPONENTS: ClassVar[dict[str, str]] = {
+        "proximity": "1 while another robot is closer than ``collision_distance`` (the robots' "
+                     "bodies touch)"}
+    #: components that must stay 0 over the whole episode for the episode to succeed
+    EPISODE_CONSTRAINTS: ClassVar[tuple[str, ...]] = ()
+    #: the success criterion in words (docs/theory.md §7.7); the docs show it from here
+    SUCCESS_DOC: ClassVar[str] = ""
+    #: the analytic law (a ``baselines`` name) the scenario's scoring is checked against: it
+    #: succeeds safely at the defaults, where ``random`` and ``zero`` do not
+    REFERENCE_LAW: ClassVar[str] = ""
 
     def __init__(self, params: ScenarioParams | None = None, **kwargs: Any) -> None:
         if params is None:
@@ -601,6 +652,8 @@ class Scenario:
         extras.update(self.faults.initial_extras(batch, n, d))
         if self.unicycle:
             extras[HEADING_KEY] = self.initial_headings(rng, batch, options.get("initial_headings"))
+        extras[SUCCESS_STREAK_KEY] = np.zeros(batch, np.int64)
+        extras[SUCCESS_VIOLATED_KEY] = np.zeros(batch, bool)
         return SwarmState(pos=pos.copy(), vel=zeros, alive=np.ones((batch, n), bool),
                           t=np.zeros(batch, np.int64), extras=extras)
 
@@ -622,7 +675,9 @@ class Scenario:
         return wrap_heading(theta)
 
     def sample_positions(self, rng: np.random.Generator, batch: int) -> np.ndarray:
-        """Uniform positions in the starting box, resampling disconnected swarms (vectorized)."""
+        """Uniform positions in the starting box, resampling disconnected swarms (vectorized);
+        with ``separated_start`` a robot closer than ``collision_distance`` to a lower-indexed
+        one is redrawn first."""
         p = self.params
         n, d, s = p.n_agents, p.dim, p.spread
         pos = rng.uniform(-s, s, size=(batch, n, d))
@@ -630,7 +685,10 @@ class Scenario:
         def redraw(bad: np.ndarray) -> None:
             pos[bad] = rng.uniform(-s, s, size=(int(bad.sum()), n, d))
 
-        return self._resample_disconnected(pos, redraw)
+        def redraw_robots(close: np.ndarray) -> None:
+            pos[close] = rng.uniform(-s, s, size=(int(close.sum()), d))
+
+        return self._resample_disconnected(pos, redraw, redraw_robots)
 
     def _sample_positions_each(self, rngs: Sequence[np.random.Generator]) -> np.ndarray:
         """``sample_positions(rngs[b], 1)`` for every ``b``, stacked ``(len(rngs), n, d)``: the
@@ -644,24 +702,55 @@ class Scenario:
             for b in np.flatnonzero(bad):
                 pos[b] = rngs[b].uniform(-s, s, size=(n, d))
 
-        return self._resample_disconnected(pos, redraw)
+        def redraw_robots(close: np.ndarray) -> None:
+            for b in np.flatnonzero(close.any(axis=-1)):
+                pos[b, close[b]] = rngs[b].uniform(-s, s, size=(int(close[b].sum()), d))
 
-    def _resample_disconnected(self, pos: np.ndarray, redraw) -> np.ndarray:
+        return self._resample_disconnected(pos, redraw, redraw_robots)
+
+    def _resample_disconnected(self, pos: np.ndarray, redraw, redraw_robots=None) -> np.ndarray:
         """``pos`` once every swarm's proximity graph is connected (``redraw(bad)`` redraws
-        the swarms of the mask ``bad`` in place); an error after ``max_init_tries`` tries."""
+        the swarms of the mask ``bad`` in place) and, with ``separated_start``, no two robots
+        are closer than ``collision_distance`` (``redraw_robots(close)`` redraws the robots of
+        the ``(B, N)`` mask ``close`` before each connectivity check); an error after
+        ``max_init_tries`` tries of either."""
         p = self.params
-        if not p.connected_start or p.n_agents == 1 or not len(pos):
+        if not (p.connected_start or p.separated_start) or p.n_agents == 1 or not len(pos):
             return pos
         for _ in range(p.max_init_tries):
+            if p.separated_start:
+                for _ in range(p.max_init_tries):
+                    close = self._too_close(pos)
+                    if not close.any():
+                        break
+                    redraw_robots(close)
+                else:
+                    self._start_error()
+            if not p.connected_start:
+                return pos
             bad = self._component_counts(pos) != 1
             if not bad.any():
                 return pos
             redraw(bad)
+        self._start_error()
+
+    def _start_error(self):
+        p = self.params
+        what = " and ".join(w for w, on in (("connected", p.connected_start),
+                                             ("separated", p.separated_start)) if on)
         raise ValueError(
-            f"could not sample a connected start in max_init_tries={p.max_init_tries} tries "
-            f"with init_spread={p.spread:.3g} and visibility_radius={p.visibility_radius:g}: "
-            "lower init_spread, raise visibility_radius or max_init_tries, or set "
-            "connected_start=False")
+            f"could not sample a {what} start in max_init_tries={p.max_init_tries} tries "
+            f"with init_spread={p.spread:.3g}, visibility_radius={p.visibility_radius:g} and "
+            f"collision_distance={p.collision_distance:g}: change init_spread, raise "
+            "visibility_radius or max_init_tries, or set connected_start=False / "
+            "separated_start=False")
+
+    def _too_close(self, pos: np.ndarray) -> np.ndarray:
+        """``(B, N)``: robots closer than ``collision_distance`` to a lower-indexed robot."""
+        dist = pairwise_distances(pos)
+        n = pos.shape[1]
+        lower = np.tri(n, k=-1, dtype=bool)  # j < i
+        return ((dist < self.params.collision_distance) & lower).any(axis=-1)
 
     def _component_counts(self, pos: np.ndarray) -> np.ndarray:
         """Connected components of the proximity graph of ``pos`` ``(B,)`` (no O(N²) memory
@@ -739,6 +828,43 @@ class Scenario:
     def terminations(self, state: SwarmState, graph: LocalGraph) -> np.ndarray:
         """Per-robot termination ``(B, N)``; the base scenarios never terminate."""
         return np.zeros(state.alive.shape, bool)
+
+    # -- safety cost and success (docs/theory.md §7.7) -----------------------------------
+    def cost_terms(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
+        """The safety-cost components ``{name: (B, N)}`` (floats in {0, 1}, 0 for robots not
+        alive), on the true state; never part of the reward. The base: ``proximity``."""
+        return {"proximity": safety.proximity_violation(
+            graph, self.params.collision_distance).astype(float)}
+
+    def task_done(self, state: SwarmState, graph: LocalGraph) -> np.ndarray:
+        """``(B,)``: whether the state meets the scenario's task criterion now (the success
+        criterion, without its cost and duration parts); each scenario defines its own."""
+        raise NotImplementedError(f"{type(self).__name__} defines no success criterion "
+                                  "(override Scenario.task_done)")
+
+    def track_success(self, state: SwarmState, graph: LocalGraph,
+                      cost_terms: Mapping[str, np.ndarray]) -> SwarmState:
+        """``state`` with the success counters updated after a step: the streak of steps in
+        which :meth:`task_done` held at zero swarm cost, and whether an
+        :attr:`EPISODE_CONSTRAINTS` component was ever violated."""
+        ex = state.extras
+        cost_free = np.ones(state.alive.shape[0], bool)
+        violated = ex[SUCCESS_VIOLATED_KEY]
+        for name, value in cost_terms.items():
+            hit = (value > 0).any(axis=-1)
+            cost_free &= ~hit
+            if name in self.EPISODE_CONSTRAINTS:
+                violated = violated | hit
+        ok = cost_free & self.task_done(state, graph)
+        streak = np.where(ok, ex[SUCCESS_STREAK_KEY] + 1, 0)
+        return dataclasses.replace(state, extras={**ex, SUCCESS_STREAK_KEY: streak,
+                                                  SUCCESS_VIOLATED_KEY: violated})
+
+    def success(self, state: SwarmState) -> np.ndarray:
+        """``(B,)`` bool: the criterion held, at zero cost, over the last ``success_window``
+        steps, and no :attr:`EPISODE_CONSTRAINTS` component was violated this episode."""
+        ex = state.extras
+        return (ex[SUCCESS_STREAK_KEY] >= self.params.success_window) & ~ex[SUCCESS_VIOLATED_KEY]
 
     def extra_metrics(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
         """Scenario-specific swarm metrics ``{name: (B,)}``."""
@@ -877,6 +1003,9 @@ class Scenario:
         new = self.faults.after_dynamics(state, new, vel)
         graph = self.perceive(new)
         terms = self.reward_terms(new, graph, vel)
+        cost_terms = self.cost_terms(new, graph)
+        new = self.track_success(new, graph, cost_terms)
+        cost = sum(cost_terms.values()) if cost_terms else np.zeros(new.alive.shape)
 
         def metrics():
             out = self.metrics(new, graph)
@@ -887,4 +1016,5 @@ class Scenario:
         return StepResult(state=new, obs=self.observe(new, graph, rng),
                           reward=self.weighted_reward(terms), terms=terms,
                           terminated=self.terminations(new, graph),
-                          metrics=LazyMetrics(metrics), saturated=saturated, graph=graph)
+                          metrics=LazyMetrics(metrics), saturated=saturated, graph=graph,
+                          cost=cost, cost_terms=cost_terms, success=self.success(new))

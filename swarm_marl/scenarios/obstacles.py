@@ -95,6 +95,16 @@ signed distance over alive robots, capped at D, which is also its value with no 
 the goal region), ``goal_distance`` (barycenter to goal centre) and ``time_to_goal`` (steps
 until the barycenter first entered the goal region, -1 while it has not).
 
+Safety cost and success
+-----------------------
+Kept out of the reward (docs/theory.md §7.7). Per robot and step the **cost** is
+``proximity`` (1 while another robot is closer than ``collision_distance``) plus ``contact``
+(1 while the robot touches or is inside an obstacle, signed distance <= 0); ``env.costs``,
+``env.cost_terms``. The ``clearance`` reward term still shapes the approach; the cost is what a
+safe-RL method constrains. An episode **succeeds** (``env.success``) when no robot touched an
+obstacle during the whole episode and, over each of its last ``success_window`` steps
+(default: the last tenth), every alive robot was inside the goal region at zero cost.
+
 Starting state
 --------------
 The ``aggregation`` start (uniform in ``[-s, s]^d``, resampled until the proximity graph is
@@ -104,16 +114,17 @@ array(n, d)})`` fixes the start (not checked against obstacles).
 
 Episode end
 -----------
-No termination; truncation after ``max_cycles`` steps (default 800 = 40 s).
+No termination; truncation after ``max_cycles`` steps (default 1000 = 50 s; v0: 800).
 
 Arguments
 ---------
-All :class:`~swarm_marl.scenarios.base.ScenarioParams` fields (as in ``aggregation``, but
-``max_cycles`` defaults to 800), plus
+All :class:`~swarm_marl.scenarios.base.ScenarioParams` fields (as in ``aggregation``, with
+the v1 defaults ``interaction="inverse_square"``, ``collision_distance=None`` = min(δ, r/3)/4,
+``separated_start=True``, and ``max_cycles=1000``), plus
 
 * ``obstacles=None``: fixed layout (ObstacleSet or dict of its fields, no batch axis), or
   ``None`` for a seeded random layout per swarm;
-* ``n_discs=4``, ``n_walls=1``, ``disc_radius_range=(0.3, 0.8)``,
+* ``n_discs=6``, ``n_walls=2`` (v0: 4 and 1), ``disc_radius_range=(0.3, 0.8)``,
   ``wall_length_range=(1.0, 2.0)``, ``wall_half_width=0.1``, ``field_half_width=None``
   (lateral half-width of the random field; default ``s + 4``): the random layout;
 * ``start_center=None`` (origin), ``goal=None`` (default ``start_center + (2s + goal_radius +
@@ -128,6 +139,13 @@ All :class:`~swarm_marl.scenarios.base.ScenarioParams` fields (as in ``aggregati
 
 Version history
 ---------------
+* v1: defaults that agree with the laws (docs/theory.md §7.7): a field that stands in the way
+  (``n_discs=6``, ``n_walls=2``: a goal seeker blind to obstacles touches one in most
+  episodes), ``max_cycles=1000`` (the law reaches the goal and settles in it),
+  ``interaction="inverse_square"`` (the exponential law lets robots merge while squeezing
+  past obstacles), ``collision_distance=None`` (min(δ, r/3)/4) and ``separated_start=True``; the safety
+  cost, the success criterion and ``success_window``. ``obstacles_v0`` keeps the v0 defaults
+  and reproduces v0 exactly.
 * v0: initial release.
 * v0 (not bumped): ``max_obstacle_points`` (K_o) observes one point per sensed obstacle
   (theory §4.1.4), and ``obstacle_layout="clustered"`` adds the clustered scene. The default
@@ -150,6 +168,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from swarm_marl.core import safety
 from swarm_marl.core._validate import check_array, check_choice, check_int, check_real
 from swarm_marl.core.context import LocalGraph
 from swarm_marl.core.geometry import barycenter
@@ -166,7 +185,9 @@ from swarm_marl.scenarios.registry import register
 __all__ = [
     "OBSTACLE_LAYOUTS",
     "ObstaclesParams",
+    "ObstaclesParamsV0",
     "Obstacles",
+    "ObstaclesV0",
     "clearance_term",
     "clustered_obstacle_field",
     "random_obstacle_field",
@@ -486,12 +507,19 @@ class ObstaclesParams(ScenarioParams):
     (the rule is given with each field), so it always fits the other settings; only a value
     given explicitly can be refused. :meth:`replace` works the derived fields out again from
     the new values (an explicit value is kept).
+
+    The v1 defaults (``max_cycles=1000``, ``interaction="inverse_square"``,
+    ``collision_distance=None`` = min(δ, r/3)/4, ``n_discs=6``, ``n_walls=2``) replace v0's (800,
+    exponential, 0.25, 4, 1), which :class:`ObstaclesParamsV0` keeps.
     """
 
-    max_cycles: int = 800
+    max_cycles: int = 1000
+    interaction: Any = "inverse_square"
+    collision_distance: float | None = None
+    separated_start: bool = True
     obstacles: Any = None
-    n_discs: int = 4
-    n_walls: int = 1
+    n_discs: int = 6
+    n_walls: int = 2
     disc_radius_range: tuple[float, float] = (0.3, 0.8)
     wall_length_range: tuple[float, float] = (1.0, 2.0)
     wall_half_width: float = 0.1
@@ -579,6 +607,18 @@ class ObstaclesParams(ScenarioParams):
         return super().replace(**again, **changes)
 
 
+@dataclass(frozen=True)
+class ObstaclesParamsV0(ObstaclesParams):
+    """The v0 defaults: 800 steps, exponential interaction, collision at 0.25, 4 discs, 1 wall."""
+
+    max_cycles: int = 800
+    interaction: Any = None
+    collision_distance: float | None = 0.25
+    separated_start: bool = False
+    n_discs: int = 4
+    n_walls: int = 1
+
+
 # ---------------------------------------------------------------------------------------------
 # the scenario
 # ---------------------------------------------------------------------------------------------
@@ -587,8 +627,16 @@ class Obstacles(Scenario):
     """Aggregation and migration to a goal through obstacles (see the module docstring)."""
 
     name = "obstacles"
-    version = 0
+    version = 1
     Params = ObstaclesParams
+    REFERENCE_LAW = "saturated_aggregation"
+    COST_COMPONENTS = {
+        **Scenario.COST_COMPONENTS,
+        "contact": "1 while the robot touches or is inside an obstacle (signed distance <= 0)"}
+    EPISODE_CONSTRAINTS = ("contact",)
+    SUCCESS_DOC = ("no obstacle contact over the whole episode, and over the last "
+                   "``success_window`` steps every alive robot inside the goal region at zero "
+                   "cost")
 
     # -- layout ---------------------------------------------------------------------------
     def extra_fields(self) -> list[ObsField]:
@@ -733,6 +781,17 @@ class Obstacles(Scenario):
         terms["progress"] = (state.extras["goal_distance_prev"] - dist) / (p.max_speed * p.dt)
         return terms
 
+    def cost_terms(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
+        terms = super().cost_terms(state, graph)
+        _, _, sd = self._sensed(state, graph)
+        terms["contact"] = safety.obstacle_contact(sd, state.alive).astype(float)
+        return terms
+
+    def task_done(self, state: SwarmState, graph: LocalGraph) -> np.ndarray:
+        dist = self._goal_offsets(state.pos)[1]
+        alive = state.alive
+        return ~(alive & (dist > self.params.goal_radius)).any(axis=-1) & alive.any(axis=-1)
+
     def extra_metrics(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
         p = self.params
         _, _, sd = self._sensed(state, graph)
@@ -760,3 +819,11 @@ class Obstacles(Scenario):
         ax.add_patch(Circle(g, p.goal_radius, facecolor="tab:green", alpha=0.2,
                             edgecolor="tab:green", zorder=0))
         ax.plot(*g, marker="*", color="tab:green", markersize=10, zorder=2)
+
+
+@register
+class ObstaclesV0(Obstacles):
+    """``obstacles`` v0: the v1 task with the v0 defaults (reproduces v0 exactly)."""
+
+    version = 0
+    Params = ObstaclesParamsV0

@@ -116,8 +116,22 @@ a = 0.01, b = 0.2, c = 25) down to the env's interaction (a = 0.5, b = 2, c = 1,
 r = 3) and max speed k = 1: lengths by 1/4 (R = 15, k_φ = 0.4), U = 0.4·k so the swarm law
 Σ g + u_g stays below k near equilibrium (|Σ g| <= 0.6·k leaves room for cohesion).
 
+Safety cost and success
+-----------------------
+Kept out of the reward (docs/theory.md §7.7). Per robot and step the **cost** is ``proximity``
+(1 while another robot is closer than ``collision_distance``), plus ``contact`` with a
+``path_obstacle`` (1 while the robot touches or is inside it); ``env.costs``,
+``env.cost_terms``. An episode **succeeds** (``env.success``) when no robot touched the
+obstacle and, over each of its last ``success_window`` steps (default: the last tenth), the
+swarm paid no cost, stayed connected and tracked the path with |y_1| <= ``track_tolerance``
+and |s_1| <= ``track_tolerance`` (default 0.25).
+
 Version history
 ---------------
+* v1: ``interaction="inverse_square"``, ``collision_distance=None`` (min(δ, r/3)/4) and
+  ``separated_start=True`` (docs/theory.md §7.7); the safety cost, the success criterion,
+  ``success_window`` and ``track_tolerance``. ``path_following_v0`` keeps the v0 defaults and
+  reproduces v0 exactly.
 * v0: initial release.
 * v0 (additive): ``dynamics="unicycle"`` (ẋ = v (cos θ, sin θ), θ̇ = ω; actions (v, ω); the
   ``heading`` field; ``max_turn_rate``, ``reverse``, ``body_frame``; theory §11.8). The guidance
@@ -134,6 +148,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from swarm_marl.core import safety
 from swarm_marl.core._validate import check_real
 from swarm_marl.core.context import LocalGraph
 from swarm_marl.core.geometry import barycenter
@@ -144,7 +159,8 @@ from swarm_marl.scenarios.base import ObsField, Scenario, ScenarioParams, SwarmS
 from swarm_marl.scenarios.obstacles import clearance_term, resolve_sensing
 from swarm_marl.scenarios.registry import register
 
-__all__ = ["PathObstacle", "PathFollowingParams", "PathFollowing"]
+__all__ = ["PathObstacle", "PathFollowingParams", "PathFollowingParamsV0", "PathFollowing",
+           "PathFollowingV0"]
 
 
 @dataclass(frozen=True)
@@ -189,6 +205,11 @@ class PathFollowingParams(ScenarioParams):
         safety_margin: clearance penalty margin, 0 <= m <= obstacle_range; ``None`` means
             ``0.3·obstacle_range``.
         contact_penalty: penalty on contact (>= 0).
+        track_tolerance: the success criterion's bound on the tracking errors |y_1| and
+            |s_1| (> 0).
+
+    The v1 defaults ``interaction="inverse_square"`` and ``collision_distance=None`` (min(δ, r/3)/4)
+    replace v0's (exponential, 0.25), which :class:`PathFollowingParamsV0` keeps.
 
     Derived defaults: a field left to ``None`` (and ``path_obstacle.s``) is worked out from the
     fields it depends on, so it always fits the other settings; only a value given explicitly
@@ -196,6 +217,9 @@ class PathFollowingParams(ScenarioParams):
     """
 
     max_cycles: int = 1000
+    interaction: Any = "inverse_square"
+    collision_distance: float | None = None
+    separated_start: bool = True
     path: Any = "circle"
     guidance_speed: float | None = None
     k1: float = 1.0
@@ -209,6 +233,7 @@ class PathFollowingParams(ScenarioParams):
     obstacle_range: float | None = None
     safety_margin: float | None = None
     contact_penalty: float = 10.0
+    track_tolerance: float = 0.25
 
     #: fields whose ``None`` is worked out from the others (see the class docstring)
     DERIVED_FIELDS = ("guidance_speed", "obstacle_range", "safety_margin")
@@ -228,6 +253,8 @@ class PathFollowingParams(ScenarioParams):
         if self.dim != 2:
             raise ValueError(f"path_following is planar: dim must be 2, got {self.dim}")
         s("path", make_path(self.path))
+        s("track_tolerance", check_real("track_tolerance", self.track_tolerance, low=0.0,
+                                        low_open=True))
         if self.guidance_speed is None:
             s("guidance_speed", 0.4 * self.max_speed)
         else:
@@ -306,13 +333,30 @@ class PathFollowingParams(ScenarioParams):
         return path.point(ob.s) + ob.offset * path.normal(ob.s)
 
 
+@dataclass(frozen=True)
+class PathFollowingParamsV0(PathFollowingParams):
+    """The v0 defaults: exponential interaction (a = 0.5, b = 2, c = 1), collision at 0.25."""
+
+    interaction: Any = None
+    collision_distance: float | None = 0.25
+    separated_start: bool = False
+
+
 @register
 class PathFollowing(Scenario):
     """Swarm path following (see the module docstring)."""
 
     name = "path_following"
-    version = 0
+    version = 1
     Params = PathFollowingParams
+    REFERENCE_LAW = "swarm_path_following"
+    COST_COMPONENTS = {
+        **Scenario.COST_COMPONENTS,
+        "contact": "with a ``path_obstacle`` only: 1 while the robot touches or is inside it"}
+    EPISODE_CONSTRAINTS = ("contact",)
+    SUCCESS_DOC = ("no obstacle contact over the whole episode, and over the last "
+                   "``success_window`` steps zero cost, a connected proximity graph and both "
+                   "tracking errors |y_1|, |s_1| at most ``track_tolerance``")
 
     def __init__(self, params: ScenarioParams | None = None, **kwargs: Any) -> None:
         super().__init__(params, **kwargs)
@@ -437,6 +481,18 @@ class PathFollowing(Scenario):
             terms["clearance"] = clearance_term(sd, p.safety_margin, p.contact_penalty)
         return terms
 
+    def cost_terms(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
+        terms = super().cost_terms(state, graph)
+        if self.params.path_obstacle is not None:
+            _, _, sd = self._sensed(state, graph)
+            terms["contact"] = safety.obstacle_contact(sd, state.alive).astype(float)
+        return terms
+
+    def task_done(self, state: SwarmState, graph: LocalGraph) -> np.ndarray:
+        s1, y1, _ = self.path_errors(state, graph)
+        tol = self.params.track_tolerance
+        return (graph.components == 1) & (np.abs(y1) <= tol) & (np.abs(s1) <= tol)
+
     def extra_metrics(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
         s1, y1, psit = self.path_errors(state, graph)
         out = {"cross_track_error": np.abs(y1), "along_track_error": np.abs(s1),
@@ -465,3 +521,11 @@ class PathFollowing(Scenario):
         ax.plot(tgt[0], tgt[1], marker="x", color="tab:purple", markersize=9, zorder=5)
         xb = barycenter(state.pos[index], state.alive[index])
         ax.plot(xb[0], xb[1], marker="+", color="k", markersize=9, zorder=5)
+
+
+@register
+class PathFollowingV0(PathFollowing):
+    """``path_following`` v0: the v1 task with the v0 defaults (reproduces v0 exactly)."""
+
+    version = 0
+    Params = PathFollowingParamsV0

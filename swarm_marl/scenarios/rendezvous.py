@@ -102,6 +102,16 @@ Swarm metrics add to the common ones: ``consensus_error`` (max_i ||p_i - x̄⁰|
 communication digraph is strongly connected, else 0), ``comm_links`` (directed links of
 that digraph) and ``delivered_links`` (links delivered in the last round, after packet loss).
 
+Safety cost and success
+-----------------------
+Kept out of the reward (docs/theory.md §7.7). Meeting at one point is the task, so robots
+closing in on each other are **not** a violation: the **cost** per robot and step is
+``arena``, 1 while the robot is outside the arena ``[-A, A]^d`` (A = ``arena_half_width``,
+default twice the start box's half-side); ``env.costs``, ``env.cost_terms``. An episode
+**succeeds** (``env.success``) when, over each of its last ``success_window`` steps (default:
+the last tenth), the swarm paid no cost and both the consensus error and the disagreement were
+at most ``consensus_tolerance``·ℓ (default 0.05 ℓ).
+
 Starting state
 --------------
 Positions uniform in ``[-s, s]^d`` (``s = init_spread``, default scaled with n as in
@@ -143,6 +153,9 @@ to False here), plus (see :class:`RendezvousParams`)
 Version history
 ---------------
 * v0: initial release.
+* v0 (additive): the safety cost, the success criterion, ``success_window``,
+  ``arena_half_width`` and ``consensus_tolerance``. No default, reward or termination changed,
+  so the version stays 0.
 * v0 (additive): ``message_delay`` (communication delay). Its default 0 keeps the earlier
   behaviour bit for bit, so the version stays 0.
 * v0 (additive): ``dynamics="unicycle"`` (actions (v, ω), the ``heading`` field,
@@ -158,7 +171,7 @@ from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
-from swarm_marl.core import comm
+from swarm_marl.core import comm, safety
 from swarm_marl.core import rewards as R
 from swarm_marl.core._validate import check_array, check_choice, check_int, check_real
 from swarm_marl.core.context import LocalGraph
@@ -290,6 +303,10 @@ class RendezvousParams(ScenarioParams):
             than 20 m, e.g. with a large ``visibility_radius``). With
             ``target="positions"`` the normalisation ℓ = init spread·sqrt(d) of the distance
             rewards must be >= 1e-9.
+        arena_half_width: A, half-side of the arena ``[-A, A]^d`` (> init spread) whose exit
+            is the ``arena`` safety cost; ``None`` gives twice the init spread.
+        consensus_tolerance: the success criterion's bound on the consensus error and the
+            disagreement, as a fraction of ℓ (> 0).
     """
 
     connected_start: bool = False
@@ -312,6 +329,8 @@ class RendezvousParams(ScenarioParams):
     message_bound: float = 1e6
     max_in_neighbors: int | None = None
     position_bound: float | None = None
+    arena_half_width: float | None = None
+    consensus_tolerance: float = 0.05
 
     DEFAULT_REWARD_WEIGHTS = {"distance_to_target": 1.0, "disagreement": 0.5, "effort": 0.05,
                               "collision": 0.0}
@@ -399,13 +418,16 @@ class RendezvousParams(ScenarioParams):
         else:
             s("max_in_neighbors", check_int("max_in_neighbors", self.max_in_neighbors, low=0,
                                             high=max(n - 1, 0)))
-        if self.position_bound is None:
-            s("position_bound", self._derived("position_bound"))
-        s("position_bound", check_real("position_bound", self.position_bound, low=0.0,
-                                       high=_FLOAT32_SAFE, low_open=True))
-        if self.position_bound <= self.spread:
-            raise ValueError(f"position_bound must exceed the init spread {self.spread:.4g}, got "
-                             f"{self.position_bound:g}")
+        for name in ("position_bound", "arena_half_width"):  # both must hold the start box
+            if getattr(self, name) is None:
+                s(name, self._derived(name))
+            s(name, check_real(name, getattr(self, name), low=0.0, high=_FLOAT32_SAFE,
+                               low_open=True))
+            if getattr(self, name) <= self.spread:
+                raise ValueError(f"{name} must exceed the init spread {self.spread:.4g}, got "
+                                 f"{getattr(self, name):g}")
+        s("consensus_tolerance", check_real("consensus_tolerance", self.consensus_tolerance,
+                                            low=0.0, low_open=True))
         if self.target == "positions" and not self.value_scale >= _MIN_SCALE:
             raise ValueError(f"the distance rewards are normalised by init spread·sqrt(dim) = "
                              f"{self.value_scale:.4g}, which must be >= {_MIN_SCALE:g}: set "
@@ -416,12 +438,15 @@ class RendezvousParams(ScenarioParams):
     DERIVED: ClassVar[dict[str, tuple[str, ...]]] = {
         "transmission_range": ("visibility_radius",),
         "position_bound": ("n_agents", "dim", "visibility_radius", "init_spread"),
+        "arena_half_width": ("n_agents", "dim", "visibility_radius", "init_spread"),
     }
 
     def _derived(self, name: str) -> Any:
         """The value a ``None`` of the derived field ``name`` resolves to."""
         if name == "transmission_range":
             return _default_transmission_range(self.visibility_radius)
+        if name == "arena_half_width":
+            return 2.0 * self.spread
         return max(1e3, 100.0 * self.spread)
 
     def is_derived(self, name: str) -> bool:
@@ -476,7 +501,25 @@ class Rendezvous(Scenario):
     name = "rendezvous"
     version = 0
     Params = RendezvousParams
+    REFERENCE_LAW = "consensus_rendezvous"
     LEARNER_PARAMS = {"message_bound": LEARNER_MESSAGE_BOUND}
+    # meeting at one point is the task: robots closing in on each other are not a violation
+    COST_COMPONENTS = {
+        "arena": "1 while the robot is outside the arena ``[-A, A]^d`` (A = ``arena_half_width``)"}
+    SUCCESS_DOC = ("over the last ``success_window`` steps zero cost, and the consensus error "
+                   "max_i ||p_i - x̄⁰|| and the disagreement max_i ||p_i - mean_j p_j|| at most "
+                   "``consensus_tolerance``·ℓ")
+
+    def cost_terms(self, state: SwarmState, graph: LocalGraph) -> dict[str, np.ndarray]:
+        p = self.params
+        out = safety.outside_box(state.pos, np.zeros(p.dim), p.arena_half_width, state.alive)
+        return {"arena": out.astype(float)}
+
+    def task_done(self, state: SwarmState, graph: LocalGraph) -> np.ndarray:
+        err, dis = self._errors(state)
+        alive = state.alive
+        tol = self.params.consensus_tolerance * self.params.value_scale
+        return (~(alive & ((err > tol) | (dis > tol))).any(axis=-1)) & alive.any(axis=-1)
 
     # -- actions --------------------------------------------------------------------------
     @property

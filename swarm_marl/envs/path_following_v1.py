@@ -1,0 +1,10 @@
+"""``path_following`` v1 (the latest) as a PettingZoo-style module.
+
+``env()``, ``parallel_env()`` and ``raw_env()``; see :mod:`swarm_marl.scenarios.path_following`
+for the full description.
+"""
+
+from swarm_marl.envs._versioned import versioned
+
+env, parallel_env, raw_env = versioned("path_following_v1")
+__all__ = ["env", "parallel_env", "raw_env"]
