@@ -15,6 +15,8 @@ from train import benchmark as bm  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CARD = ROOT / "results" / "card"
+#: the options the committed card was made with, where they are no longer the card's defaults
+COMMITTED = ["--scenario-version", "0", "--max-cycles", "200"]
 SECTIONS = ("## Summary", "## Results at n", "## Aggregate score", "## Scale generalization")
 
 pytestmark = pytest.mark.skipif(not (CARD / "card.json").exists(), reason="no committed card")
@@ -40,7 +42,8 @@ def test_the_committed_card_is_complete():
 def test_the_card_is_rewritten_identically_from_its_runs(tmp_path):
     copy = tmp_path / "card"
     shutil.copytree(CARD, copy)
-    res = bm.main(["--no-train", "--out", str(copy), "--quiet", "--jobs", "1"])
+    # the committed card is the v0 card (trained on the v0 scenarios at 200 steps)
+    res = bm.main(["--no-train", "--out", str(copy), "--quiet", "--jobs", "1", *COMMITTED])
     assert res["counts"]["pending"] == 0 and res["counts"]["trained"] == 0
     assert res["counts"]["skipped"] == len(json.loads((CARD / "card.json").read_text())["runs"])
     new, old = (copy / "card.md").read_text(), (CARD / "card.md").read_text()
@@ -49,12 +52,21 @@ def test_the_card_is_rewritten_identically_from_its_runs(tmp_path):
 
 
 def test_the_readme_shows_the_committed_summary():
+    # the README is a front page with the card's headline (aggregate) table; the summary
+    # tables live on the site's card page, built from card.md (tests/test_docs.py)
     readme = (ROOT / "README.md").read_text()
-    summary = _section((CARD / "card.md").read_text(), "## Summary")
-    tables = [block for block in summary.split("\n\n") if block.startswith("| policy |")]
-    assert len(tables) == 2
-    for table in tables:
-        assert table.strip() in readme
     agg = _section((CARD / "card.md").read_text(), "## Aggregate score")
     table = next(b for b in agg.split("\n\n") if b.startswith("| algorithm/model |"))
     assert table.strip() in readme
+
+
+def test_a_default_card_does_not_reuse_the_v0_runs(tmp_path):
+    # the latest scenario versions and their own horizons are other environments: every
+    # committed run is pending for them, none is presented as theirs
+    copy = tmp_path / "card"
+    shutil.copytree(CARD, copy)
+    res = bm.main(["--no-train", "--out", str(copy), "--quiet", "--jobs", "1",
+                   "--scenarios", "aggregation"])
+    assert res["counts"]["skipped"] == 0 and res["counts"]["pending"] > 0
+    with pytest.raises(ValueError, match="latest versions only"):
+        bm.main(["--out", str(copy), "--quiet", "--scenario-version", "0"])

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import swarm_marl
-from swarm_marl.scenarios import get_scenario
+from swarm_marl.scenarios import get_scenario, scenario_versions
 from train.evaluate import REFERENCE_POLICIES
 
 ALGORITHMS = ("mappo", "ippo", "masac", "sb3_ppo")
@@ -60,8 +60,13 @@ class Args:
     BenchMARL rounds it to whole iterations of --frames-per-batch"""
     n_agents: int = 10
     """robots per swarm in training and in the main evaluation"""
-    max_cycles: int = 200
-    """episode length in steps (training and evaluation)"""
+    max_cycles: int | None = None
+    """episode length in steps (training and evaluation); default: each scenario's own horizon,
+    which its best law finishes within (aggregation 500, obstacles 1000, path_following 1000,
+    rendezvous 500)"""
+    scenario_version: int | None = None
+    """the scenario version of every cell (default: each scenario's latest); an earlier version
+    only rewrites a card from its finished runs (--no-train), e.g. the committed v0 card"""
     eval_episodes: int = 10
     """evaluation episodes per policy at n_agents (seeds 1000, 1001, ...)"""
     scale_agents: str = "10,30,100"
@@ -161,6 +166,19 @@ def _resolve(args: Args) -> Args:
         raise ValueError("--frames, --frames-per-batch and --n-envs must be >= 1")
     if args.jobs < 0:
         raise ValueError(f"--jobs must be >= 0 (0: one per CPU core), got {args.jobs}")
+    if args.max_cycles is not None and args.max_cycles < 1:
+        raise ValueError(f"--max-cycles must be >= 1, got {args.max_cycles}")
+    if args.scenario_version is not None:
+        for sc in _list(args.scenarios):
+            versions = scenario_versions(sc)
+            if args.scenario_version not in versions:
+                raise ValueError(f"--scenario-version must be one of {versions} for {sc!r}, got "
+                                 f"{args.scenario_version}")
+            if args.train and args.scenario_version != versions[-1]:
+                raise ValueError(f"--scenario-version {args.scenario_version} is not {sc!r}'s "
+                                 f"latest ({versions[-1]}): the card trains and evaluates the "
+                                 "latest versions only; an earlier version's card is rewritten "
+                                 "from its finished runs with --no-train")
     return args
 
 
@@ -207,8 +225,15 @@ def _train_kwargs(args: Args, scenario: str) -> dict[str, Any]:
     """The scenario parameters of training and of the main evaluation (with
     :data:`SCENARIO_PARAMS`)."""
     n = args.n_agents
-    return {"n_agents": n, "max_cycles": args.max_cycles, "max_neighbors": min(n - 1, 16),
+    horizon = {} if args.max_cycles is None else {"max_cycles": args.max_cycles}
+    return {"n_agents": n, **horizon, "max_neighbors": min(n - 1, 16),
             **SCENARIO_PARAMS.get(scenario, {})}
+
+
+def scenario_version(args: Args, scenario: str) -> int:
+    """The version of ``scenario`` the card runs (``--scenario-version`` or the latest)."""
+    return get_scenario(scenario).version if args.scenario_version is None else \
+        args.scenario_version
 
 
 def _scale_ns(args: Args) -> list[int]:
@@ -234,6 +259,7 @@ def _cpus() -> int:
 def _fingerprints(args: Args, job: dict) -> tuple[dict, dict]:
     train = {k: getattr(args, k) for k in TRAIN_KEYS}
     train.update({k: job[k] for k in ("scenario", "algorithm", "model", "seed")})
+    train["scenario_version"] = scenario_version(args, job["scenario"])
     train["task_kwargs"] = job.get("task_kwargs")
     if job["algorithm"] == "sb3_ppo":  # BenchMARL's settings do not touch the SB3 run
         for k in ("n_envs", "frames_per_batch", "curve_points", "curve_episodes", "gnn_head",

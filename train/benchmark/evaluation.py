@@ -28,6 +28,7 @@ from .config import (
     _fingerprints,
     _scale_ns,
     _train_kwargs,
+    scenario_version,
 )
 
 #: :func:`scale_reason`'s answers, per (scenario, training env, n)
@@ -157,6 +158,7 @@ def _analytic(scenario: str, args: Args, out: Path, work: bool = True) -> tuple[
     base = _train_kwargs(args, scenario)
     path = out / "runs" / f"{scenario}__analytic" / "result.json"
     fp = {"task_kwargs": base, "references": list(REFERENCES),
+          "scenario_version": scenario_version(args, scenario),
           **_fingerprints(args, {"scenario": scenario, "algorithm": "analytic", "model": "-",
                                  "seed": -1})[1]}
     if path.exists():
