@@ -14,6 +14,11 @@ Markdown, CSV and JSON with 95 % confidence intervals over seeds.
 Metrics per episode (means over seeds in the table):
 
 =====================  ========================================================================
+``success``            1 when the episode met the scenario's success criterion (``env.success``
+                       after the final step), else 0: the table's mean is the success rate
+``cost``               safety cost summed over steps and robots (robot-steps in violation,
+                       ``env.costs``; never part of the return); ``cost_<component>`` per
+                       component (e.g. ``cost_proximity``, ``cost_contact``)
 ``return``             sum over steps of the per-agent reward, averaged over agents
 ``radius_final``       max_i ||x_i - x̄|| at the end; ``radius_mean`` its mean over the episode
 ``e_norm_final``       ||e|| = sqrt(Σ ||x_i - x̄||²) at the end (the quantity Thm 3.3.2 bounds)
@@ -49,13 +54,17 @@ import numpy as np
 import swarm_marl
 from train.common_io import atomic_write_text
 
-__all__ = ["REFERENCE_POLICIES", "PolicySpec", "run_episode", "evaluate", "summarize",
+__all__ = ["GOAL_SEEKER", "REFERENCE_POLICIES", "PolicySpec", "run_episode", "evaluate", "summarize",
            "markdown_table", "main"]
 
 
 #: the policies that are references, not laws: ``random`` (uniform actions) and ``zero`` (every
 #: action 0: the swarm stands still where it starts)
 REFERENCE_POLICIES = ("random", "zero")
+#: a reference for scenarios with a goal: every robot drives at full speed straight at the goal
+#: (its ``goal_direction`` observation), ignoring obstacles and the other robots; the policy the
+#: safety cost must tell from the laws
+GOAL_SEEKER = "goal_seeker"
 
 
 @dataclass(frozen=True)
@@ -88,6 +97,18 @@ class PolicySpec:
             def still(obs):
                 return {a: np.zeros(env.action_space(a).shape, np.float32) for a in obs}
             return still
+        if self.spec == GOAL_SEEKER:
+            lay = env.observation_layout
+            if "goal_direction" not in lay.slices:
+                raise ValueError(f"policy {GOAL_SEEKER!r} needs a scenario with a goal (a "
+                                 f"'goal_direction' observation); {env.scenario.name!r} has none")
+            sl, d = lay.slices["goal_direction"], env.params.dim
+            size = env.action_space(env.possible_agents[0]).shape[0]
+
+            def seek(obs):
+                return {a: np.concatenate([o[sl], np.zeros(size - d, np.float32)])
+                        for a, o in obs.items()}
+            return seek
         if self.spec.startswith("jax:"):
             from train.jax_policy import load
             return load(self.spec[4:]).build(env, seed)
@@ -142,15 +163,20 @@ def run_episode(scenario: str, policy: PolicySpec, seed: int, env_kwargs: dict) 
     ret = np.zeros(n)
     rows: list[dict] = []
     effort = []
+    cost: dict[str, float] = {}
     while env.agents:
         obs, rewards, _, _, _ = env.step(act({a: obs[a] for a in env.agents}))
         for a, r in rewards.items():
             ret[env._index[a]] += r
+        for k, v in env.cost_terms.items():
+            cost[k] = cost.get(k, 0.0) + float(v.sum())
         rows.append(env.metrics)  # the arrays of the step, not per-agent info copies
         acted = env.engine.last.active[0]
         eff = env.reward_terms.get("effort")
         effort.append(float(np.mean(-eff[acted])) if eff is not None and acted.any() else 0.0)
-    out = _episode_metrics(env, rows, effort)
+    out = {"success": float(env.success), "cost": float(sum(cost.values())),
+           **{f"cost_{k}": v for k, v in cost.items()}}
+    out.update(_episode_metrics(env, rows, effort))
     out["return"] = float(ret.mean())
     env.close()
     return out
@@ -322,7 +348,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", default="aggregation")
     ap.add_argument("--policies", default="random,local_aggregation",
-                    help="comma list: random, zero (stand still), baseline names, ppo:PATH, sac:PATH")
+                    help="comma list: random, zero (stand still), goal_seeker (straight at the goal), "
+                         "baseline names, ppo:PATH, sac:PATH")
     ap.add_argument("--seeds", default="5", help="N (0..N-1), A-B, or a comma list")
     ap.add_argument("--n-agents", type=int, default=10)
     ap.add_argument("--max-cycles", type=int, default=None, help="episode length (scenario default)")
