@@ -259,3 +259,33 @@ def test_a_failed_run_is_reported_and_not_retried(tmp_path, monkeypatch):
     again = bm.main(argv)
     assert again["counts"] == {"trained": 0, "evaluated": 0, "skipped": 2, "failed": 0}
     assert calls == ["aggregation__mappo_mlp__0"]
+
+
+def test_the_headline_ranks_by_success_then_cost_then_return(card):
+    out, _ = card
+    md = (out / "card.md").read_text()
+    data = json.loads((out / "card.json").read_text())
+    head = md.split("## Headline: success, cost, return", 1)[1].split("## Summary", 1)[0]
+    for sc in SCENARIOS:
+        table = head.split(f"### {sc}\n", 1)[1].split("###", 1)[0]
+        ranked = [line.split(" | ")[1] for line in table.splitlines() if line.startswith("| ")
+                  and line.split(" | ")[0].strip("| ").isdigit()]
+        recs = {rec["policy"]: rec for rec in data["scenarios"][sc]["summary"]}
+        assert sorted(ranked) == sorted(recs)
+        keys = [bm.card.rank_key(recs[p]) for p in ranked]
+        assert keys == sorted(keys)
+        assert all("success" in rec and "cost" in rec for rec in recs.values())
+
+
+def test_a_costly_run_never_outscores_a_safe_law():
+    law = {"success": 1.0, "cost": 0.0, "return": -30.0}
+    assert bm.card.safe_score(1.7, 12.0, law) == 1.0    # pays cost: capped at the law
+    assert bm.card.safe_score(1.7, 0.0, law) == 1.7     # safe: may beat the law
+    assert bm.card.safe_score(0.4, 12.0, law) == 0.4
+    unsolved = {"success": 0.5, "cost": 0.0, "return": -30.0}
+    assert bm.card.safe_score(1.7, 12.0, unsolved) == 1.7
+    safe, reckless = {"success": 1.0, "cost": 0.0, "return": -40.0}, \
+        {"success": 1.0, "cost": 3.0, "return": 90.0}
+    assert bm.card.rank_key(safe) < bm.card.rank_key(reckless)
+    assert bm.card.rank_key({"success": 0.9, "cost": 0.0, "return": 0}) < \
+        bm.card.rank_key({"success": 0.5, "cost": 0.0, "return": 100})

@@ -21,12 +21,22 @@ One run per scenario × algorithm × model × training seed (seeds ``0 .. S-1``)
 * ``sb3_ppo`` (model ``mlp`` only): the existing :mod:`train.ppo` route (Stable-Baselines3, one
   policy for every robot), the continuity row with the project's earlier results.
 
-Every run of a scenario sees the same environment: ``n_agents`` robots (default 10),
-``max_cycles`` steps per episode (default 200), ``max_neighbors`` = ``min(n_agents - 1, 16)``
-neighbour slots, the scenario's other defaults, and on ``rendezvous`` ``message_bound=10``
+Every run of a scenario sees the same environment: the scenario's latest version
+(``--scenario-version`` only rewrites an earlier version's card from its finished runs: the
+committed card is the v0 card, trained at 200 steps), ``n_agents`` robots (default 10),
+``max_cycles`` steps per episode (default: the scenario's own horizon, which its best law
+finishes within), ``max_neighbors`` = ``min(n_agents - 1, 16)`` neighbour slots, the
+scenario's other defaults, and on ``rendezvous`` ``message_bound=10``
 (:data:`SCENARIO_PARAMS`: the default bound of the message actions, 1e6, makes a learner's
 squashed Gaussian broadcast messages of ~1e5 that the receivers observe; the consensus law's
 returns and consensus error are the same with 10 at n = 10, 30 and 100).
+
+Scoring (docs/theory.md §7.7): every evaluation episode reports success, the safety cost
+(robot-steps in violation; never part of the return) and the return. ``card.md`` opens with a
+headline table per scenario that ranks every policy by success rate, then cost, then return;
+the best analytic law is chosen the same way, and in the normalised score a run that pays cost
+on a task its best law solves at zero cost scores at most 1 there (``card.safe_score``), so a
+policy that breaks the safety constraint is never presented as beating a law that keeps it.
 
 Why the GNN has a head: ``gnn_config``'s bare GATv2 layer (``--gnn-head ''``) maps the
 observation linearly to the action distribution's parameters; on ``rendezvous`` (the ``round``

@@ -75,6 +75,54 @@ def _fmt(v: float) -> str:
     return f"{v:.3g}" if abs(v) < 1e4 else f"{v:.3e}"
 
 
+#: a law "solves" a task when it succeeds in at least this share of the evaluation episodes
+SOLVED = 0.9
+
+
+def rank_key(rec: dict) -> tuple[float, float, float]:
+    """The card's order of policies on a task: success rate first (higher), then the episode
+    cost (lower), then the return (higher); a card without success or cost (written before
+    they existed) ranks by return alone."""
+    return (-rec.get("success", 0.0), rec.get("cost", 0.0), -rec["return"])
+
+
+def safe_score(score: float, cost: float | None, law: dict) -> float:
+    """A run's normalised return on a task, capped at the law's 1 when the run pays cost while
+    the law solves the task at zero cost: a policy that breaks the safety constraint is never
+    presented as beating a law that keeps it."""
+    if cost is not None and cost > 0 and law.get("success", 0.0) >= SOLVED and \
+            law.get("cost", 1.0) == 0.0:
+        return min(score, 1.0)
+    return score
+
+
+def _headline(card: dict, scenarios: list[str]) -> list[str]:
+    """Markdown lines: per scenario, every policy's success rate, cost and return with their
+    95 % intervals, ranked by :func:`rank_key` (only when the runs report success)."""
+    if not any("success" in rec for sc in scenarios for rec in card["scenarios"][sc]["summary"]):
+        return []
+
+    def pm(rec, key):
+        if key not in rec:
+            return "–"
+        return f"{_fmt(rec[key])} ± {_fmt(rec.get(key + '_ci95', 0.0))}"
+
+    lines = ["## Headline: success, cost, return", "",
+             "Per scenario, every policy ranked by success rate, then episode cost (robot-steps "
+             "in violation of the safety constraint; never part of the return), then return; "
+             "± is the 95 % CI (learned: over training seeds; others: over episodes). A law "
+             f"solves a task when it succeeds in at least {SOLVED:.0%} of the episodes.", ""]
+    for sc in scenarios:
+        recs = sorted(card["scenarios"][sc]["summary"], key=rank_key)
+        lines += [f"### {sc}", "", "| rank | policy | success | cost | return |",
+                  "|---:|---|---:|---:|---:|"]
+        for i, rec in enumerate(recs, 1):
+            lines.append(f"| {i} | {rec['policy']} | {pm(rec, 'success')} | {pm(rec, 'cost')} | "
+                         f"{pm(rec, 'return')} |")
+        lines.append("")
+    return lines
+
+
 def _summary_tables(card: dict, scenarios: list[str], labels: list[str], ns: list[int],
                     n0: int) -> list[str]:
     """Markdown lines: mean return ± 95 % CI of every policy on every scenario at n0, then
@@ -199,16 +247,17 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
         summary = summarize(rows)
         table = markdown_table(summary, metrics=_columns(summary, COLUMNS))
         ref = {rec["policy"]: rec["return"] for rec in summary if rec["policy"] not in labels}
-        laws = {k: v for k, v in ref.items() if k not in REFERENCES}
-        best = max(laws, key=laws.get) if laws else None
+        laws = {rec["policy"]: rec for rec in summary
+                if rec["policy"] not in labels and rec["policy"] not in REFERENCES}
+        best = min(laws, key=lambda k: rank_key(laws[k])) if laws else None
         # normalised scores per run (and per episode of the stand-still reference)
         scores: dict[str, list[float]] = {}
-        denom = (laws[best] - ref["random"]) if best else 0.0
+        denom = (ref[best] - ref["random"]) if best else 0.0
         if best and abs(denom) > 1e-9:
             for rec in rows:
                 if rec["policy"] in labels or rec["policy"] == "zero":
-                    scores.setdefault(rec["policy"], []).append(
-                        (rec["return"] - ref["random"]) / denom)
+                    scores.setdefault(rec["policy"], []).append(safe_score(
+                        (rec["return"] - ref["random"]) / denom, rec.get("cost"), laws[best]))
             per_task[sc] = scores
         # curves, trajectories
         curves = {lab + (" (training returns)" if lab.startswith("sb3_") else ""):
@@ -235,7 +284,10 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
     md += ["## Aggregate score", "",
            f"Normalised return per task (0: random, 1: the task's best analytic law), mean over "
            f"the tasks {list(per_task)}; [low, high] is the stratified bootstrap 95 % interval "
-           "(over training seeds; for `zero`, the swarm standing still, over its episodes).",
+           "(over training seeds; for `zero`, the swarm standing still, over its episodes)."
+           + (" A run that pays safety cost on a task its best law solves at zero cost scores "
+              "at most 1 there." if any("success" in r for r in card["scenarios"].get(
+                  scenarios[0], {}).get("summary", [])) else ""),
            "", "| algorithm/model | score | 95 % interval | " +
            " | ".join(per_task) + " |", "|---|---:|---:|" + "---:|" * len(per_task)]
     for label, s in agg.items():
@@ -296,7 +348,7 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
 
     # summary (placed after the budget) ----------------------------------------------------------
     at = md.index(f"## Results at n = {n0}")
-    md[at:at] = _summary_tables(card, scenarios, labels, ns, n0)
+    md[at:at] = _headline(card, scenarios) + _summary_tables(card, scenarios, labels, ns, n0)
 
     md += ["## Files", "",
            "`card.json` (every number above, every episode, the config), `marl_eval/*.json` "

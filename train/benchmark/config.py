@@ -25,11 +25,13 @@ REFERENCES = REFERENCE_POLICIES
 #: first evaluation seed (train.compare's convention); episode i of every policy uses 1000 + i
 EVAL_SEED0 = 1000
 #: table columns, in order (those a scenario does not report are dropped)
-COLUMNS = ["return", "radius_final", "e_norm_final", "min_distance", "collisions",
-           "connected_frac", "lambda2_mean", "effort", "converge_steps", "min_clearance", "contacts",
-           "reached_goal", "time_to_goal", "cross_track", "along_track", "consensus_error"]
-SCALE_COLUMNS = ["return", "radius_final", "collisions", "connected_frac", "min_clearance",
-                 "contacts", "reached_goal", "cross_track", "along_track", "consensus_error"]
+COLUMNS = ["success", "cost", "return", "radius_final", "e_norm_final", "min_distance",
+           "collisions", "connected_frac", "lambda2_mean", "effort", "converge_steps",
+           "min_clearance", "contacts", "reached_goal", "time_to_goal", "cross_track",
+           "along_track", "consensus_error"]
+SCALE_COLUMNS = ["success", "cost", "return", "radius_final", "collisions", "connected_frac",
+                 "min_clearance", "contacts", "reached_goal", "cross_track", "along_track",
+                 "consensus_error"]
 BOOTSTRAP = 2000
 #: scenario parameters the card sets on top of n_agents, max_cycles and max_neighbors, for
 #: every cell (learned and analytic alike): each scenario's LEARNER_PARAMS, as BenchMARL's
