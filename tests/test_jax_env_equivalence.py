@@ -323,7 +323,15 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("case", list(CASES))
+#: the default run: every scenario under both dynamics, and faults; the other cases (layouts,
+#: paths, link models, every fault option) are marked slow
+CORE = ("aggregation", "aggregation-unicycle-body", "obstacles", "obstacles-points-unicycle",
+        "path_following", "path_following-obstacle-unicycle", "rendezvous",
+        "rendezvous-position-pathloss-unicycle", "aggregation-faults-drift")
+
+
+@pytest.mark.parametrize("case", [c if c in CORE else pytest.param(c, marks=pytest.mark.slow)
+                                  for c in CASES])
 @SETTINGS
 @given(example=_example(8))
 def test_step_matches_numpy(case, example):

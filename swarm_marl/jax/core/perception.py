@@ -19,7 +19,7 @@ import jax.numpy as jnp
 from swarm_marl.jax.core.geometry import TINY, pairwise_distances
 
 __all__ = ["DENSE_MAX_N", "Graph", "algebraic_connectivity", "closure_labels", "field_of_view",
-           "gather_relative", "perceive", "select_neighbors"]
+           "gather_relative", "is_connected", "perceive", "select_neighbors"]
 
 #: the dense kernels are the right choice up to about this many robots per swarm (memory
 #: ``O(B·N²)``; a step at n = 10 is dominated by fixed costs, at n = 200 by the closure)
@@ -85,6 +85,21 @@ def closure_labels(adj: jnp.ndarray) -> jnp.ndarray:
     for _ in range(max(1, math.ceil(math.log2(max(n - 1, 1))))):
         reach = jnp.minimum(reach @ reach, 1.0)
     return jnp.argmax(reach > 0, axis=-1).astype(jnp.int32)
+
+
+def is_connected(adj: jnp.ndarray) -> jnp.ndarray:
+    """Whether the undirected graph ``adj`` ``(N, N)`` is connected: robot 0 reaches every
+    robot through ``ceil((N - 1)/2)`` products with ``(adj + I)²`` (cheaper than the closure
+    of :func:`closure_labels` when only the verdict is needed)."""
+    n = adj.shape[-1]
+    if n == 1:
+        return jnp.bool_(True)
+    a = (adj | jnp.eye(n, dtype=bool)).astype(jnp.float32)
+    a2 = jnp.minimum(a @ a, 1.0)
+    v = jnp.zeros(n).at[0].set(1.0)
+    for _ in range(math.ceil((n - 1) / 2)):
+        v = jnp.minimum(a2 @ v, 1.0)
+    return jnp.all(v > 0)
 
 
 def field_of_view(pos: jnp.ndarray, heading: jnp.ndarray, cos_min: float) -> jnp.ndarray:

@@ -26,6 +26,8 @@ from flax import struct
 
 from swarm_marl.core import rewards as R
 from swarm_marl.core.dynamics import HEADING_KEY
+from swarm_marl.core.geometry import pairwise_distances
+from swarm_marl.core.graphs import connected_components, proximity_adjacency
 from swarm_marl.jax.core import rewards as JR
 from swarm_marl.jax.core.dynamics import (
     chord_velocity,
@@ -36,7 +38,14 @@ from swarm_marl.jax.core.dynamics import (
 )
 from swarm_marl.jax.core.faults import JaxFaults, draw_sensing_noise, draw_step_noise
 from swarm_marl.jax.core.geometry import integrate, saturate
-from swarm_marl.jax.core.perception import Graph, algebraic_connectivity, gather_relative, perceive
+from swarm_marl.jax.core.geometry import pairwise_distances as pairwise_distances_j
+from swarm_marl.jax.core.perception import (
+    Graph,
+    algebraic_connectivity,
+    gather_relative,
+    is_connected,
+    perceive,
+)
 from swarm_marl.scenarios import Scenario
 
 __all__ = ["JaxScenario", "StepOut", "SwarmState", "jax_scenario_for", "register"]
@@ -176,30 +185,60 @@ class JaxScenario:
         return jax.random.uniform(key, (self.n, self.d), minval=-s, maxval=s)
 
     def is_connected(self, pos: jnp.ndarray) -> jnp.ndarray:
-        """Whether the proximity graph of ``pos`` (all alive) is connected."""
-        p = self.params
-        g = perceive(pos, jnp.ones(self.n, bool), p.visibility_radius, 0, 0.0)
-        return g.components == 1
+        """Whether the proximity graph of ``pos`` (all robots) is connected."""
+        return is_connected(pairwise_distances_j(pos) <= self.params.visibility_radius)
 
     def connected_box(self, key) -> jnp.ndarray:
         """The base start: uniform in the box, redrawn until connected (``connected_start``;
         up to ``max_init_tries`` redraws, as the numpy start; after them the last draw is kept,
         where numpy raises: :func:`swarm_marl.jax.jax_env` runs a numpy start first so that a
-        setting that cannot be met fails at construction)."""
+        setting that cannot be met fails at construction).
+
+        The first :attr:`start_candidates` draws are made at once and the first connected one
+        is kept (the same distribution as drawing them one after another); a ``while_loop``
+        draws on only for the rare swarm with none connected among them. A loop alone would
+        run, under ``vmap``, as many rounds as the unluckiest swarm of the batch needs.
+        """
         p = self.params
-        key, sub = jax.random.split(key)
-        pos = self.uniform_box(sub)
         if not p.connected_start or self.n == 1:
-            return pos
+            return self.uniform_box(key)
+        c = min(self.start_candidates, p.max_init_tries + 1)
+        key, sub = jax.random.split(key)
+        s = p.spread
+        cand = jax.random.uniform(sub, (c, self.n, self.d), minval=-s, maxval=s)
+        ok = jax.vmap(self.is_connected)(cand)
+        first = jnp.argmax(ok)  # the first connected one (0 when none is)
+        pos = jnp.where(ok.any(), cand[first], cand[-1])
 
-        def cond(c):
-            return (~self.is_connected(c[1])) & (c[2] < p.max_init_tries)
+        def cond(st):
+            return (~st[2]) & (st[3] < p.max_init_tries + 1)
 
-        def body(c):
-            k, sub = jax.random.split(c[0])
-            return k, self.uniform_box(sub), c[2] + 1
+        def body(st):
+            k, sub = jax.random.split(st[0])
+            pos = self.uniform_box(sub)
+            return k, pos, self.is_connected(pos), st[3] + 1
 
-        return jax.lax.while_loop(cond, body, (key, pos, 0))[1]
+        return jax.lax.while_loop(cond, body, (key, pos, ok.any(), c))[1]
+
+    @property
+    def start_candidates(self) -> int:
+        """Starts drawn at once by :meth:`connected_box`: enough that all of them are
+        disconnected with probability below 1e-3, at the connected fraction of 200 numpy
+        starts (at most 8; 1 without ``connected_start``)."""
+        cached = getattr(self, "_start_candidates", None)
+        if cached is not None:
+            return cached
+        p = self.params
+        c = 1
+        if p.connected_start and self.n > 1:
+            rng = np.random.default_rng(0)
+            pos = rng.uniform(-p.spread, p.spread, (200, self.n, self.d))
+            adj = proximity_adjacency(pairwise_distances(pos), p.visibility_radius)
+            frac = float(np.mean(connected_components(adj)[0] == 1))
+            c = 8 if frac < 0.6 else max(1, math.ceil(math.log(1e-3) / math.log(1.0 - frac)))
+            c = min(c, 8) if frac < 1.0 else 1
+        self._start_candidates = c
+        return c
 
     def sample_positions(self, key) -> jnp.ndarray:
         """Starting positions when none are given ``(N, d)``."""
