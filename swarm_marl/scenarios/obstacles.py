@@ -20,8 +20,8 @@ By default every swarm gets its own seeded random layout of ``n_discs`` discs an
 ``n_walls`` walls, placed in a corridor between the start box and the goal region and never
 overlapping either (with a gap of ``max(safety_margin, collision_distance)``). A route to the
 goal is likely but not guaranteed (walls are short and the corridor is wider than the start
-box). With the defaults (n = 10: start box half-side s ≈ 2.9, goal 12.7 away) a simple
-reference law (local aggregation + smooth-cut-off virtual-robot repulsion + 0.6·goal
+box). With the v0 defaults (4 discs, 1 wall; n = 10: start box half-side s ≈ 2.9, goal 12.7
+away) a simple reference law (local aggregation + smooth-cut-off virtual-robot repulsion + 0.6·goal
 direction, saturated at k) reached the goal in 97 of 100 random layouts, after a median of
 about 400 steps (20 s; n = 30: 92 of 100, about 550 steps) within ``max_cycles`` = 800.
 Pass ``obstacles`` (an :class:`~swarm_marl.core.ObstacleSet` or a dict of its fields) for a
@@ -33,7 +33,7 @@ sideways so the straight route crosses it, gaps >= ``max(safety_margin, collisio
 seeded per swarm. Robots in the gaps sense two or three discs at once, which is where the two
 readings differ: the 4.1.4 sum is smooth across a gap (the repulsions of facing discs cancel
 at its middle), while the closest point jumps from one disc to the other on the gap's mid-line,
-so ``virtual_robot`` chatters there (README, "obstacles: the clustered scene").
+so ``virtual_robot`` chatters there (docs/results.md, "obstacles: the clustered scene").
 
 Action space
 ------------
