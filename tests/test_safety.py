@@ -171,8 +171,8 @@ def _check_acceptance(records, episodes):
                 assert r["cost_contact"] == 0.0, (scenario, config)
         elif policy in ("random", "zero"):
             assert r["success"] <= 0.1, (scenario, config, policy, r["success"])
-        elif policy == GOAL_SEEKER:
-            assert r["cost_episodes"] > 0.5, (scenario, config)
+        elif policy == GOAL_SEEKER:  # the field stands in the way: it touches obstacles
+            assert r["contact_episodes"] > 0.5, (scenario, config)
             assert r["success"] < by[(scenario, config, law)]["success"]
     assert all(r["episodes"] == episodes for r in records)
 
@@ -199,3 +199,21 @@ def test_acceptance_on_twenty_episodes_in_both_configurations():
 
     records = [r for sc in NAMES for cfg in CONFIGS for r in score(sc, cfg, episodes=20)]
     _check_acceptance(records, 20)
+
+
+def test_the_committed_scoring_table_meets_the_acceptance_and_is_the_readmes():
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    records = json.loads((root / "results" / "scoring" / "scoring.json").read_text())
+    _check_acceptance(records, 20)
+    assert {(r["scenario"], r["config"]) for r in records} == {
+        (sc, cfg) for sc in NAMES for cfg in ("defaults", "card")}
+    readme = (root / "README.md").read_text()
+    table = (root / "results" / "scoring" / "table.md").read_text()
+    for line in table.splitlines():
+        if line.startswith("| ") and " | defaults | " in line:
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            short = " | ".join([cells[0], cells[2], cells[4], cells[5], cells[8], cells[9]])
+            assert f"| {short} |" in readme, short

@@ -14,8 +14,9 @@ speed straight at the goal, blind to obstacles), in two configurations:
     python -m train.scoring --episodes 5 --scenarios obstacles --configs defaults
 
 The table gives, per row, the success rate (share of episodes with ``env.success``, Wilson 95 %
-interval), the mean episode cost (robot-steps in violation, ± 95 % CI) and its components, and
-the mean return (± 95 % CI). What the scoring must show (docs/theory.md §7.7): the law succeeds
+interval), the mean episode cost (robot-steps in violation, ± 95 % CI) and the share of
+episodes with any cost, the obstacle-contact part of the cost and the share of episodes with a
+contact, and the mean return (± 95 % CI). What the scoring must show (docs/theory.md §7.7): the law succeeds
 in at least 90 % of episodes with zero obstacle contact, ``random`` and ``zero`` in at most
 10 %, and the goal seeker pays cost in most episodes and succeeds less often than the law.
 """
@@ -81,6 +82,8 @@ def score(scenario: str, config: str, episodes: int, progress: bool = False) -> 
         lo, hi = wilson(sum(r["success"] for r in sub), len(sub))
         rec.update(scenario=scenario, config=config, success_lo=lo, success_hi=hi,
                    cost_episodes=float(np.mean([r["cost"] > 0 for r in sub])))
+        if "cost_contact" in sub[0]:
+            rec["contact_episodes"] = float(np.mean([r["cost_contact"] > 0 for r in sub]))
         out.append(rec)
     return out
 
@@ -94,14 +97,16 @@ def _pm(rec: dict, key: str) -> str:
 
 def table(records: list[dict]) -> str:
     """The Markdown table of :func:`score` rows."""
-    lines = ["| scenario | config | policy | episodes | success | cost | episodes with cost "
-             "| contact cost | return |", "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| scenario | config | policy | episodes | success | cost | with cost "
+             "| contact cost | with contact | return |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in records:
+        contact = f"{r['contact_episodes']:.2f}" if "contact_episodes" in r else "–"
         lines.append(
             f"| {r['scenario']} | {r['config']} | {r['policy']} | {r['episodes']} | "
             f"{r['success']:.2f} [{r['success_lo']:.2f}, {r['success_hi']:.2f}] | "
             f"{_pm(r, 'cost')} | {r['cost_episodes']:.2f} | {_pm(r, 'cost_contact')} | "
-            f"{_pm(r, 'return')} |")
+            f"{contact} | {_pm(r, 'return')} |")
     return "\n".join(lines)
 
 
