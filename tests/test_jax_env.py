@@ -90,6 +90,9 @@ def test_jit_vmap_auto_reset_and_infos(env, batched):
     assert leaves and all(x.shape == (3, env.num_agents) for x in leaves)
     assert set(infos["reward_terms"]) == {"cohesion", "collision", "connectivity", "effort"}
     assert "radius_max" in infos["metrics"]
+    assert set(infos["cost_terms"]) == {"proximity"} and infos["success"].dtype == bool
+    np.testing.assert_array_equal(np.asarray(infos["cost"]),
+                                  np.asarray(infos["cost_terms"]["proximity"]))
     # the reward is the weighted sum of the terms
     w = env.params.reward_weights
     total = sum(w[k] * np.asarray(v) for k, v in infos["reward_terms"].items())
@@ -159,5 +162,5 @@ def test_bad_config_fails_early_naming_the_parameter():
         swarm_marl.jax_env("aggregation", out_of_bounds="error")
     with pytest.raises(ValueError, match="obs_mode"):
         swarm_marl.jax_env("aggregation", obs_mode="dict")
-    with pytest.raises(ValueError, match="connected start"):
+    with pytest.raises(ValueError, match="could not sample a connected"):
         swarm_marl.jax_env("aggregation", n_agents=20, init_spread=50.0, max_init_tries=2)

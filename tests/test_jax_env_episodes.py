@@ -22,16 +22,17 @@ import swarm_marl  # noqa: E402
 from swarm_marl.envs.batched import BatchedSwarmEnv  # noqa: E402
 from swarm_marl.jax import state_from_numpy  # noqa: E402
 
-#: scenario -> (its best law, config, steps)
+#: scenario -> (its best law, config, steps; None: the whole episode, max_cycles)
 EPISODES = {
     "aggregation": ("local_aggregation", {"n_agents": 8}, 300),
-    "obstacles": ("saturated_aggregation", {"n_agents": 6}, 500),
-    "path_following": ("swarm_path_following", {"n_agents": 6}, 300),
+    "obstacles": ("saturated_aggregation", {"n_agents": 6}, None),
+    "path_following": ("swarm_path_following", {"n_agents": 6}, None),
     "rendezvous": ("consensus_rendezvous", {"n_agents": 6}, 150),
 }
 
 
-def _summary(metrics: list[dict], rewards: list[np.ndarray]) -> dict:
+def _summary(metrics: list[dict], rewards: list[np.ndarray], costs: list[np.ndarray],
+             success: bool) -> dict:
     last = metrics[-1]
     out = {
         "radius_max": float(last["radius_max"]),
@@ -46,8 +47,8 @@ def _summary(metrics: list[dict], rewards: list[np.ndarray]) -> dict:
             out[k] = float(last[k])
     if "time_to_goal" in last:
         out["reached_goal"] = int(last["time_to_goal"]) >= 0
-    if "success" in last:
-        out["success"] = bool(last["success"])
+    out["cost"] = float(np.sum(costs))
+    out["success"] = bool(success)
     return out
 
 
@@ -55,33 +56,39 @@ def _episode(name: str, seed: int):
     law, config, steps = EPISODES[name]
     engine = BatchedSwarmEnv(name, num_swarms=1, seed=seed, autoreset=False, **config)
     engine.reset()
+    steps = steps or engine.max_cycles
     env = swarm_marl.jax_env(name, **config)
     jstate = state_from_numpy(env, engine.state)
     step = jax.jit(env.step_env)
     pol_np, pol_jax = baselines.make(law, engine), baselines.make(law, engine)
-    runs = {"numpy": ([], []), "jax": ([], [])}
+    runs = {"numpy": ([], [], [], None), "jax": ([], [], [], None)}
     key = jax.random.key(seed)
     for _ in range(steps):
         out = engine.step(pol_np.act_batch(engine.obs))
         runs["numpy"][0].append({k: np.asarray(v)[0] for k, v in out.metrics.items()})
         runs["numpy"][1].append(out.reward[0])
+        runs["numpy"][2].append(out.cost[0])
         act = pol_jax.act_batch(np.asarray(jstate.obs)[None])[0]
         key, sub = jax.random.split(key)
         _, jstate, rew, _, infos = step(sub, jstate, act)
         runs["jax"][0].append({k: np.asarray(v)[0] for k, v in infos["metrics"].items()})
         runs["jax"][1].append(np.array([float(rew[a]) for a in env.agents]))
+        runs["jax"][2].append(np.asarray(infos["cost"]))
+    runs["numpy"] = runs["numpy"][:3] + (bool(out.success[0]),)
+    runs["jax"] = runs["jax"][:3] + (bool(infos["success"][0]),)
     return {k: _summary(*v) for k, v in runs.items()}
 
 
+@pytest.mark.parametrize("seed", [0, pytest.param(1, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("name", list(EPISODES))
-def test_best_law_episodes_agree(name):
-    for seed in (0, 1):
-        got = _episode(name, seed)
-        want, mine = got["numpy"], got["jax"]
-        assert set(mine) == set(want)
-        for k, v in want.items():
-            if isinstance(v, (bool, int)) and not isinstance(v, float):
-                assert mine[k] == v, (name, seed, k, mine[k], v)
-            else:
-                np.testing.assert_allclose(mine[k], v, rtol=1e-3, atol=1e-4,
-                                           err_msg=f"{name} seed {seed}: {k}")
+def test_best_law_episodes_agree(name, seed):
+    got = _episode(name, seed)
+    want, mine = got["numpy"], got["jax"]
+    assert want["success"], f"{name}: the reference law should succeed (seed {seed})"
+    assert set(mine) == set(want)
+    for k, v in want.items():
+        if isinstance(v, (bool, int)) and not isinstance(v, float):
+            assert mine[k] == v, (name, seed, k, mine[k], v)
+        else:
+            np.testing.assert_allclose(mine[k], v, rtol=1e-3, atol=1e-4,
+                                       err_msg=f"{name} seed {seed}: {k}")

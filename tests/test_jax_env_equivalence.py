@@ -31,6 +31,7 @@ from hypothesis import HealthCheck, assume, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from swarm_marl.core.geometry import pairwise_distances  # noqa: E402
+from swarm_marl.core.metrics import cohesion_metrics  # noqa: E402
 from swarm_marl.jax import jax_env, state_from_numpy  # noqa: E402
 from swarm_marl.scenarios import SwarmState  # noqa: E402
 
@@ -39,7 +40,7 @@ RTOL, ATOL = 2e-4, 2e-4
 #: how close to a discontinuity a state may come
 MARGIN = 1e-4
 
-SETTINGS = settings(max_examples=12, deadline=None, derandomize=True,
+SETTINGS = settings(max_examples=16, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 
 
@@ -84,8 +85,10 @@ def _f32(x):
 def _random_state(np_sc, seed: int, squeeze: float, shift: float, dead: tuple,
                   t: int) -> SwarmState:
     """A numpy state of one swarm: a seeded start, squeezed about its barycenter and moved by
-    ``shift`` of the way to the goal (or around the path), random velocities and headings, some
-    robots dead; float32-representable."""
+    ``shift`` of the way to the goal (around the path, out of the rendezvous arena), random
+    velocities and headings, some robots dead; float32-representable. ``squeeze = 0`` puts the
+    swarm in a safe formation where the task is done (a ring at the goal, on the virtual
+    target, around the consensus target), so that success criteria hold."""
     rng = np.random.default_rng(seed)
     st0 = np_sc.initial_state(rng, 1)
     p = np_sc.params
@@ -98,6 +101,22 @@ def _random_state(np_sc, seed: int, squeeze: float, shift: float, dead: tuple,
         # to the path point ahead of the start (the path obstacle sits there)
         target = p.path.point(p.start_abscissa + 10.0 * shift)
         pos = pos + shift * (target - c[0, 0])
+    elif "target" in st0.extras:
+        pos = pos + shift * 2.5 * p.spread * np.eye(d)[0]  # robots leave the arena
+    if squeeze == 0.0:
+        angle = 2 * np.pi * np.arange(n) / n + rng.uniform(0, 1)
+        ring = np.zeros((n, d))
+        ring[:, 0], ring[:, 1] = np.cos(angle), np.sin(angle)
+        if getattr(p, "goal", None) is not None:
+            centre = np.asarray(p.goal)
+        elif getattr(p, "path", None) is not None:
+            centre = p.path.point(st0.extras["path_s"][0])
+        elif "target" in st0.extras and p.target == "positions":
+            centre = st0.extras["target"][0]
+        else:
+            centre = c[0, 0]
+        radius = 0.05 if "target" in st0.extras else 0.25 / max(np.sin(np.pi / n), 0.2)
+        pos = (centre + radius * ring + rng.normal(0.0, 0.1 * radius, (n, d)))[None]
     pos = _f32(pos)
     vel = _f32(rng.uniform(-p.max_speed, p.max_speed, (1, n, d)) / math.sqrt(d))
     alive = np.ones((1, n), bool)
@@ -111,12 +130,14 @@ def _random_state(np_sc, seed: int, squeeze: float, shift: float, dead: tuple,
         if v.dtype.kind == "f":
             v = _f32(v)
         extras[k] = v
+    if squeeze == 0.0:  # at rest in the formation (a velocity is the next step's, not zero)
+        vel = _f32(vel * 0.05)
     if "heading" in extras:
         extras["heading"] = _f32(rng.uniform(-math.pi, math.pi, (1, n)))
     if "faults" in extras:
         h = rng.normal(size=(1, n, d))
         extras["faults"][:, :, 0, :] = _f32(h / np.linalg.norm(h, axis=-1, keepdims=True))
-    if "path_s" in extras:  # the virtual target off the barycenter's foot point
+    if "path_s" in extras and squeeze != 0.0:  # the virtual target off the foot point
         extras["path_s"] = _f32(extras["path_s"] + rng.uniform(-3.0, 3.0, 1))
         extras["path_psi_hat"] = _f32(extras["path_psi_hat"] + rng.uniform(-1.0, 1.0, 1))
     if "outbox" in extras:  # messages in flight
@@ -127,6 +148,11 @@ def _random_state(np_sc, seed: int, squeeze: float, shift: float, dead: tuple,
         if "sent_ring" in extras:
             extras["sent_ring"] = rng.random(extras["sent_ring"].shape) < 0.7
         extras["delivered"] = extras["adjacency"] * (rng.random(extras["adjacency"].shape) < 0.7)
+    if "success_streak" in extras:  # somewhere into a success window, often at its end
+        w = p.success_window
+        extras["success_streak"] = np.array([rng.choice([w - 1, w - 1, w, 0,
+                                                         rng.integers(0, w)])])
+        extras["success_violated"] = rng.random(1) < 0.15
     vel[~alive] = 0.0
     return SwarmState(pos, vel, alive, np.array([t], np.int64), extras)
 
@@ -165,6 +191,8 @@ def _well_posed(np_sc, new: SwarmState) -> bool:
                     - 10 * ne * np.log10(np.maximum(dist, d0) / d0) + links["shadowing"][0])
         if np.any(np.abs(edge[off]) < MARGIN):
             return False
+    if not _task_well_posed(np_sc, new):
+        return False
     goal = getattr(p, "goal", None)
     if goal is not None and not hasattr(p, "path"):
         xb = new.pos[0][new.alive[0]].mean(axis=0)
@@ -174,6 +202,26 @@ def _well_posed(np_sc, new: SwarmState) -> bool:
                          - p.goal_radius) < MARGIN):
             return False
     return True
+
+
+def _task_well_posed(np_sc, new: SwarmState) -> bool:
+    """No success threshold within :data:`MARGIN` (docs/theory.md §7.7 criteria)."""
+    p = np_sc.params
+    alive = new.alive[0]
+    near = []
+    if hasattr(p, "radius_tolerance"):
+        metric, bound = p.interaction.swarm_radius_bound(alive.sum())
+        radius = cohesion_metrics(new.pos, new.alive)[metric][0]
+        near.append(radius - (1.0 + p.radius_tolerance) * bound)
+    if hasattr(p, "track_tolerance"):
+        s1, y1, _ = np_sc.path_errors(new)
+        near += [abs(s1[0]) - p.track_tolerance, abs(y1[0]) - p.track_tolerance]
+    if hasattr(p, "consensus_tolerance"):
+        err, dis = np_sc._errors(new)
+        tol = p.consensus_tolerance * p.value_scale
+        near += list(err[0][alive] - tol) + list(dis[0][alive] - tol)
+        near += list((np.abs(new.pos[0]) - p.arena_half_width).ravel())
+    return not np.any(np.abs(np.asarray(near, float)) < MARGIN)
 
 
 def _close(name, got, want, rtol=RTOL, atol=ATOL):
@@ -237,6 +285,11 @@ def check_step(case: str, seed: int, squeeze: float, shift: float, dead: tuple, 
     for k, v in want.terms.items():
         _close(f"terms[{k!r}]", got.terms[k], v[0])
     _close("reward", got.reward, want.reward[0])
+    assert set(got.cost_terms) == set(want.cost_terms)
+    for k, v in want.cost_terms.items():
+        _close(f"cost_terms[{k!r}]", got.cost_terms[k], v[0])
+    _close("cost", got.cost, want.cost[0])
+    assert bool(got.success) == bool(want.success[0])
     _close("terminated", got.terminated, want.terminated[0])
     metrics = dict(want.metrics)
     assert set(got.metrics) == set(metrics)
@@ -248,7 +301,7 @@ def _example(n: int):
     """The hypothesis strategy of one step's random inputs for ``n`` robots."""
     return st.tuples(
         st.integers(0, 2**31 - 1),                               # numpy start seed
-        st.sampled_from([1.0, 0.35, 0.08, 1.6]),                 # squeeze of the start
+        st.sampled_from([0.0, 1.0, 0.35, 0.08, 1.6]),            # squeeze (0: formation)
         st.sampled_from([0.0, 0.3, 0.5, 0.7]),                   # shift towards the goal
         st.lists(st.integers(0, n - 1), max_size=3).map(tuple),  # dead robots
         st.integers(0, 40),                                      # step counter
@@ -271,11 +324,13 @@ def run_equivalence(case: str, example) -> None:
 # ---------------------------------------------------------------------------------------------
 CASES = {
     "aggregation": {"n_agents": 7},
+    "aggregation_v0": {"n_agents": 7},
     "aggregation-box-3d": {"n_agents": 6, "dim": 3, "saturation": "box", "max_neighbors": 3},
     "aggregation-unicycle": {"n_agents": 6, "dynamics": "unicycle", "saturation": "smooth"},
     "aggregation-unicycle-body": {"n_agents": 6, "dynamics": "unicycle", "body_frame": True,
                                   "reverse": False},
     "obstacles": {"n_agents": 6},
+    "obstacles_v0": {"n_agents": 6},
     "obstacles-points-unicycle": {"n_agents": 5, "max_obstacle_points": 3, "n_discs": 3,
                                   "n_walls": 2, "dynamics": "unicycle", "body_frame": True},
     "obstacles-clustered": {"n_agents": 5, "obstacle_layout": "clustered",
@@ -286,6 +341,7 @@ CASES = {
         "wall_starts": [[5.0, 2.0, 0.0]], "wall_ends": [[7.0, 3.0, 0.0]],
         "wall_half_widths": [0.2]}},
     "path_following": {"n_agents": 6},
+    "path_following_v0": {"n_agents": 6},
     "path_following-obstacle-unicycle": {"n_agents": 5, "dynamics": "unicycle",
                                          "path_obstacle": {"radius": 1.5, "offset": 0.5}},
     "path_following-line-body": {"n_agents": 5, "path": {"kind": "line", "heading": 0.3},
@@ -325,7 +381,7 @@ CASES = {
 
 #: the default run: every scenario under both dynamics, and faults; the other cases (layouts,
 #: paths, link models, every fault option) are marked slow
-CORE = ("aggregation", "aggregation-unicycle-body", "obstacles", "obstacles-points-unicycle",
+CORE = ("aggregation", "aggregation_v0", "aggregation-unicycle-body", "obstacles", "obstacles-points-unicycle",
         "path_following", "path_following-obstacle-unicycle", "rendezvous",
         "rendezvous-position-pathloss-unicycle", "aggregation-faults-drift")
 

@@ -71,8 +71,11 @@ def test_drawn_starts_are_connected_and_follow_the_numpy_distribution():
     pos = np.asarray(state.swarm.pos, np.float64)
     s = p.spread
     assert np.all(np.abs(pos) <= s + 1e-6)
-    adj = proximity_adjacency(pairwise_distances(pos), p.visibility_radius)
+    dist = pairwise_distances(pos)
+    adj = proximity_adjacency(dist, p.visibility_radius)
     assert np.all(connected_components(adj)[0] == 1)
+    assert p.separated_start  # the v1 default: no two robots start inside each other
+    assert np.all(dist[:, ~np.eye(p.n_agents, dtype=bool)] >= p.collision_distance)
     want = env.scenario.np.initial_state(np.random.default_rng(0), 256).pos
     # the same distribution: the mean distance to the barycenter within 4 standard errors
     def spread_of(x):

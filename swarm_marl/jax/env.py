@@ -19,9 +19,12 @@ jitted function nothing can raise, so actions are clipped into the action space 
 refuses NaN, is the place to debug a policy that emits them.
 
 ``infos`` holds arrays of shape ``(num_agents,)`` (JaxMARL's baselines reshape every info leaf
-to ``(num_envs · num_agents,)``): ``reward_terms`` ``{term: (N,)}`` (unweighted),
-``metrics`` ``{name: (N,)}`` (the swarm metrics, repeated for every agent), ``saturated``,
-``terminated`` and ``truncated``.
+to ``(num_envs · num_agents,)``): the safety ``cost`` of the step and its ``cost_terms``
+``{component: (N,)}`` (kept out of the reward, 0 for slots that did not act; docs/theory.md
+§7.7), ``success`` (the scenario's success criterion after the step, repeated for every
+agent; read it on the final step), ``reward_terms`` ``{term: (N,)}`` (unweighted), ``metrics``
+``{name: (N,)}`` (the swarm metrics, repeated for every agent), ``saturated``, ``terminated``
+and ``truncated``.
 """
 
 from __future__ import annotations
@@ -233,6 +236,9 @@ class SwarmJaxEnv(_Base if HAVE_JAXMARL else _FallbackBase):
         finished = finished | truncated
         n = sc.n
         infos = {
+            "cost": jnp.where(active, out.cost, 0.0),
+            "cost_terms": {k: jnp.where(active, v, 0.0) for k, v in out.cost_terms.items()},
+            "success": jnp.broadcast_to(out.success, (n,)),
             "reward_terms": out.terms,
             "metrics": {k: jnp.broadcast_to(v, (n,)) for k, v in out.metrics.items()},
             "saturated": out.saturated,

@@ -47,6 +47,7 @@ from swarm_marl.jax.core.perception import (
     perceive,
 )
 from swarm_marl.scenarios import Scenario
+from swarm_marl.scenarios.base import SUCCESS_STREAK_KEY, SUCCESS_VIOLATED_KEY
 
 __all__ = ["JaxScenario", "StepOut", "SwarmState", "jax_scenario_for", "register"]
 
@@ -81,6 +82,9 @@ class StepOut(NamedTuple):
     metrics: dict             # {name: scalar}
     saturated: jnp.ndarray    # (N,) bool
     graph: Graph
+    cost: jnp.ndarray         # (N,) the sum of the cost components (not in the reward)
+    cost_terms: dict          # {component: (N,)} in {0, 1}
+    success: jnp.ndarray      # bool: the success criterion after this step
 
 
 _REGISTRY: dict[type, type["JaxScenario"]] = {}
@@ -101,7 +105,8 @@ PORTED_HOOKS = ("observation_fields", "extra_fields", "initial_state", "initial_
                 "sample_positions", "observe_extra", "command", "advance", "advance_heading",
                 "reward_terms", "terminations", "extra_metrics", "metrics", "split_actions",
                 "apply_extra_actions", "perceive", "observe", "step", "action_bounds",
-                "cost_terms", "success")
+                "cost_terms", "task_done", "track_success", "success", "_resample_disconnected",
+                "_too_close")
 
 
 def jax_scenario_for(scenario: Scenario) -> "JaxScenario":
@@ -188,11 +193,37 @@ class JaxScenario:
         """Whether the proximity graph of ``pos`` (all robots) is connected."""
         return is_connected(pairwise_distances_j(pos) <= self.params.visibility_radius)
 
+    def too_close(self, pos: jnp.ndarray) -> jnp.ndarray:
+        """``(N,)``: robots closer than ``collision_distance`` to a lower-indexed robot."""
+        lower = jnp.tri(self.n, k=-1, dtype=bool)
+        return ((pairwise_distances_j(pos) < self.params.collision_distance) & lower).any(-1)
+
+    def separate(self, key, pos: jnp.ndarray) -> jnp.ndarray:
+        """``separated_start``: redraw the robots closer than ``collision_distance`` to a
+        lower-indexed one, up to ``max_init_tries`` rounds (the numpy start's first stage)."""
+        p = self.params
+        if not p.separated_start:
+            return pos
+        s = p.spread
+
+        def cond(st):
+            return st[2].any() & (st[3] < p.max_init_tries)
+
+        def body(st):
+            k, sub = jax.random.split(st[0])
+            fresh = jax.random.uniform(sub, st[1].shape, minval=-s, maxval=s)
+            x = jnp.where(st[2][:, None], fresh, st[1])
+            return k, x, self.too_close(x), st[3] + 1
+
+        return jax.lax.while_loop(cond, body, (key, pos, self.too_close(pos), 0))[1]
+
     def connected_box(self, key) -> jnp.ndarray:
-        """The base start: uniform in the box, redrawn until connected (``connected_start``;
-        up to ``max_init_tries`` redraws, as the numpy start; after them the last draw is kept,
-        where numpy raises: :func:`swarm_marl.jax.jax_env` runs a numpy start first so that a
-        setting that cannot be met fails at construction).
+        """The base start: uniform in the box; with ``separated_start`` robots too close to
+        another are redrawn (:meth:`separate`); with ``connected_start`` the whole swarm is
+        redrawn until its proximity graph is connected (up to ``max_init_tries`` redraws, as
+        the numpy start; after them the last draw is kept, where numpy raises:
+        :func:`swarm_marl.jax.jax_env` draws a numpy start first, so that a setting that
+        cannot be met fails at construction).
 
         The first :attr:`start_candidates` draws are made at once and the first connected one
         is kept (the same distribution as drawing them one after another); a ``while_loop``
@@ -200,12 +231,15 @@ class JaxScenario:
         run, under ``vmap``, as many rounds as the unluckiest swarm of the batch needs.
         """
         p = self.params
-        if not p.connected_start or self.n == 1:
-            return self.uniform_box(key)
+        k_draw, k_sep, key = jax.random.split(key, 3)
+        if self.n == 1 or not (p.connected_start or p.separated_start):
+            return self.uniform_box(k_draw)
+        if not p.connected_start:
+            return self.separate(k_sep, self.uniform_box(k_draw))
         c = min(self.start_candidates, p.max_init_tries + 1)
-        key, sub = jax.random.split(key)
         s = p.spread
-        cand = jax.random.uniform(sub, (c, self.n, self.d), minval=-s, maxval=s)
+        cand = jax.random.uniform(k_draw, (c, self.n, self.d), minval=-s, maxval=s)
+        cand = jax.vmap(self.separate)(jax.random.split(k_sep, c), cand)
         ok = jax.vmap(self.is_connected)(cand)
         first = jnp.argmax(ok)  # the first connected one (0 when none is)
         pos = jnp.where(ok.any(), cand[first], cand[-1])
@@ -214,8 +248,8 @@ class JaxScenario:
             return (~st[2]) & (st[3] < p.max_init_tries + 1)
 
         def body(st):
-            k, sub = jax.random.split(st[0])
-            pos = self.uniform_box(sub)
+            k, k1, k2 = jax.random.split(st[0], 3)
+            pos = self.separate(k2, self.uniform_box(k1))
             return k, pos, self.is_connected(pos), st[3] + 1
 
         return jax.lax.while_loop(cond, body, (key, pos, ok.any(), c))[1]
@@ -256,6 +290,8 @@ class JaxScenario:
         pos = self.sample_positions(k_pos) if given is None else jnp.asarray(given, jnp.float32)
         extras = dict(self.initial_extras(k_extra, pos))
         extras.update(self.faults.initial_extras())
+        extras[SUCCESS_STREAK_KEY] = jnp.int32(0)
+        extras[SUCCESS_VIOLATED_KEY] = jnp.bool_(False)
         if self.unicycle:
             theta = options.get("initial_headings")
             extras[HEADING_KEY] = (jax.random.uniform(k_head, (self.n,), minval=-math.pi,
@@ -352,6 +388,42 @@ class JaxScenario:
     def terminations(self, state: SwarmState, graph: Graph):
         return jnp.zeros(self.n, bool)
 
+    # -- safety cost and success (docs/theory.md §7.7) -----------------------------------
+    def cost_terms(self, state: SwarmState, graph: Graph) -> dict:
+        """The safety-cost components ``{name: (N,)}`` in {0, 1} on the true state (numpy
+        :meth:`Scenario.cost_terms`); the base: ``proximity``, another alive robot closer
+        than ``collision_distance``."""
+        n = self.n
+        pair = state.alive[:, None] & state.alive[None, :] & ~jnp.eye(n, dtype=bool)
+        near = (pair & (graph.dist < self.params.collision_distance)).any(axis=-1)
+        return {"proximity": near.astype(jnp.float32)}
+
+    def task_done(self, state: SwarmState, graph: Graph):
+        """Whether the state meets the scenario's task criterion now (a bool scalar)."""
+        raise NotImplementedError(f"{type(self).__name__} defines no success criterion")
+
+    def track_success(self, state: SwarmState, graph: Graph, cost_terms) -> SwarmState:
+        """``state`` with the success counters updated after a step (numpy
+        :meth:`Scenario.track_success`)."""
+        ex = state.extras
+        cost_free = jnp.bool_(True)
+        violated = ex[SUCCESS_VIOLATED_KEY]
+        for name, value in cost_terms.items():
+            hit = (value > 0).any()
+            cost_free = cost_free & ~hit
+            if name in self.np.EPISODE_CONSTRAINTS:
+                violated = violated | hit
+        ok = cost_free & self.task_done(state, graph)
+        streak = jnp.where(ok, ex[SUCCESS_STREAK_KEY] + 1, 0).astype(jnp.int32)
+        return state.replace(extras={**ex, SUCCESS_STREAK_KEY: streak,
+                                     SUCCESS_VIOLATED_KEY: violated})
+
+    def success(self, state: SwarmState):
+        """The criterion held, at zero cost, over the last ``success_window`` steps, and no
+        episode constraint was violated (a bool scalar)."""
+        ex = state.extras
+        return (ex[SUCCESS_STREAK_KEY] >= self.params.success_window) & ~ex[SUCCESS_VIOLATED_KEY]
+
     def extra_metrics(self, state: SwarmState, graph: Graph) -> dict:
         return {}
 
@@ -397,7 +469,11 @@ class JaxScenario:
         new = new.replace(extras=self.faults.after_dynamics(state.extras, new.extras, vel))
         graph = self.perceive(new)
         terms = self.reward_terms(new, graph, vel)
+        cost_terms = self.cost_terms(new, graph)
+        new = self.track_success(new, graph, cost_terms)
+        cost = sum(cost_terms.values()) if cost_terms else jnp.zeros(self.n)
         metrics = self.metrics(new, graph)
         metrics["saturation_fraction"] = saturated.sum() / jnp.maximum(new.alive.sum(), 1)
         return StepOut(new, self.observe(new, graph, k_obs), self.np.weighted_reward(terms), terms,
-                       self.terminations(new, graph), metrics, saturated, graph)
+                       self.terminations(new, graph), metrics, saturated, graph, cost,
+                       cost_terms, self.success(new))

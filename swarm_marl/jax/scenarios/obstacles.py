@@ -129,6 +129,16 @@ class JaxObstacles(JaxScenario):
         terms["progress"] = (state.extras["goal_distance_prev"] - dist) / (p.max_speed * p.dt)
         return terms
 
+    def cost_terms(self, state: SwarmState, graph) -> dict:
+        terms = super().cost_terms(state, graph)
+        terms["contact"] = (state.alive & (self.sensed(state)[2] <= 0.0)).astype(jnp.float32)
+        return terms
+
+    def task_done(self, state: SwarmState, graph):
+        dist = self.goal_offsets(state.pos)[1]
+        alive = state.alive
+        return ~(alive & (dist > self.params.goal_radius)).any() & alive.any()
+
     def extra_metrics(self, state: SwarmState, graph) -> dict:
         p = self.params
         sd = self.sensed(state)[2]

@@ -86,6 +86,18 @@ class JaxPathFollowing(JaxScenario):
                                                   p.contact_penalty)
         return terms
 
+    def cost_terms(self, state: SwarmState, graph) -> dict:
+        terms = super().cost_terms(state, graph)
+        if self.layout_obstacle is not None:
+            sd = self.sensed(state)[2]
+            terms["contact"] = (state.alive & (sd <= 0.0)).astype(jnp.float32)
+        return terms
+
+    def task_done(self, state: SwarmState, graph):
+        s1, y1, _ = self.path_errors(state)
+        tol = self.params.track_tolerance
+        return (graph.components == 1) & (jnp.abs(y1) <= tol) & (jnp.abs(s1) <= tol)
+
     def extra_metrics(self, state: SwarmState, graph) -> dict:
         s1, y1, psit = self.path_errors(state)
         out = {"cross_track_error": jnp.abs(y1), "along_track_error": jnp.abs(s1),

@@ -219,6 +219,18 @@ class JaxRendezvous(JaxScenario):
             "collision": JR.collision_term(graph.nb_dist, graph.nb_mask, p.collision_distance),
         }
 
+    def cost_terms(self, state: SwarmState, graph) -> dict:
+        """``arena``: 1 while the robot is outside ``[-A, A]^d`` (meeting at one point is the
+        task, so closeness is no violation)."""
+        out = state.alive & (jnp.abs(state.pos) > self.params.arena_half_width).any(axis=-1)
+        return {"arena": out.astype(jnp.float32)}
+
+    def task_done(self, state: SwarmState, graph):
+        err, dis = self.errors(state)
+        alive = state.alive
+        tol = self.params.consensus_tolerance * self.params.value_scale
+        return ~(alive & ((err > tol) | (dis > tol))).any() & alive.any()
+
     def extra_metrics(self, state: SwarmState, graph) -> dict:
         err, dis = self.errors(state)
         alive = state.alive
