@@ -381,8 +381,8 @@ CASES = {
 
 #: the default run: every scenario under both dynamics, and faults; the other cases (layouts,
 #: paths, link models, every fault option) are marked slow
-CORE = ("aggregation", "aggregation_v0", "aggregation-unicycle-body", "obstacles", "obstacles-points-unicycle",
-        "path_following", "path_following-obstacle-unicycle", "rendezvous",
+CORE = ("aggregation", "aggregation_v0", "aggregation-unicycle-body", "obstacles",
+        "obstacles-points-unicycle", "path_following", "path_following-obstacle-unicycle", "rendezvous",
         "rendezvous-position-pathloss-unicycle", "aggregation-faults-drift")
 
 
