@@ -3,10 +3,13 @@
 Both envs run the same timed program: B swarms (``jax.vmap`` of the env's ``step``, JaxMARL's
 auto-reset included), T steps under ``jax.lax.scan``, random actions drawn inside the scan
 (uniform in each env's action space), all jitted once; the rate is agent-steps per wall second
-(B · N · T / time), warm-up (compilation) excluded, median of repeats. JaxMARL's
+(B · N · T / time), warm-up (compilation) excluded, median of repeats, the two systems timed
+in alternation. JaxMARL's
 ``MPE_simple_spread_v3`` runs with N agents, N landmarks and continuous actions, at the same B.
+The default T = 1000 spans two episodes of the default ``max_cycles`` (500) and forty of MPE's
+(25), so that both envs' auto-resets are part of what is timed.
 
-    python -m benchmarks.jax_env_fps [--b 256] [--n 10] [--t 100] [--repeats 5]
+    python -m benchmarks.jax_env_fps [--b 256] [--n 10] [--t 1000] [--repeats 5]
         [--scenario aggregation] [--json out.json]
 
 :func:`measure` is what ``benchmarks.throughput`` (or a test) can call: it returns one row per
@@ -21,15 +24,13 @@ import statistics
 import sys
 import time
 
-__all__ = ["main", "measure", "rollout_rate"]
+__all__ = ["compile_rollout", "main", "measure", "rollout_rate"]
 
 
-def rollout_rate(env, b: int, t: int, repeats: int, seed: int = 0) -> dict:
-    """Time ``t`` vmapped steps of ``b`` copies of the JaxMARL-style ``env`` under ``lax.scan``.
-
-    Returns ``{"agent_steps_per_s", "env_steps_per_s", "seconds", "compile_s"}`` (median of
-    ``repeats`` timed runs after one warm-up run).
-    """
+def compile_rollout(env, b: int, t: int):
+    """``(run, compile_s)``: ``run(key)`` steps ``b`` copies of the JaxMARL-style ``env``
+    ``t`` times under ``lax.scan`` (random actions uniform in the action space), jitted and
+    compiled (``compile_s`` the seconds the first call took)."""
     import jax
     import jax.numpy as jnp
 
@@ -55,33 +56,43 @@ def rollout_rate(env, b: int, t: int, repeats: int, seed: int = 0) -> dict:
         (state, _), out = jax.lax.scan(body, (state, key), None, length=t)
         return out.sum()
 
-    key = jax.random.key(seed)
     t0 = time.perf_counter()
-    run(key).block_until_ready()
-    compile_s = time.perf_counter() - t0
-    times = []
-    for r in range(repeats):
-        t0 = time.perf_counter()
-        run(jax.random.fold_in(key, r + 1)).block_until_ready()
-        times.append(time.perf_counter() - t0)
-    sec = statistics.median(times)
-    return {"agent_steps_per_s": b * len(agents) * t / sec, "env_steps_per_s": b * t / sec,
+    run(jax.random.key(0)).block_until_ready()
+    return run, time.perf_counter() - t0
+
+
+def _time(run, r: int) -> float:
+    import jax
+
+    t0 = time.perf_counter()
+    run(jax.random.key(r + 1)).block_until_ready()
+    return time.perf_counter() - t0
+
+
+def rollout_rate(env, b: int, t: int, repeats: int) -> dict:
+    """Time ``t`` vmapped steps of ``b`` copies of ``env`` (median of ``repeats`` runs after
+    the compiling one): ``{"agent_steps_per_s", "env_steps_per_s", "seconds", "compile_s"}``."""
+    run, compile_s = compile_rollout(env, b, t)
+    sec = statistics.median(_time(run, r) for r in range(repeats))
+    return _rates(len(env.agents), b, t, sec, compile_s)
+
+
+def _rates(n: int, b: int, t: int, sec: float, compile_s: float) -> dict:
+    return {"agent_steps_per_s": b * n * t / sec, "env_steps_per_s": b * t / sec,
             "seconds": sec, "compile_s": compile_s}
 
 
-def measure(b: int = 256, n: int = 10, t: int = 100, repeats: int = 5,
+def measure(b: int = 256, n: int = 10, t: int = 1000, repeats: int = 5,
             scenario: str = "aggregation", peer: bool = True) -> list[dict]:
     """Rows ``{system, B, N, T, agent_steps_per_s, ...}``: ``swarm_marl.jax_env(scenario)`` and,
-    when jaxmarl is installed and ``peer``, JaxMARL's ``simple_spread`` with N agents;
-    ``ratio`` is ours over JaxMARL's."""
+    when jaxmarl is installed and ``peer``, JaxMARL's ``simple_spread`` with N agents, timed
+    in alternation (one run of each per repeat, so a machine whose load drifts weighs on both
+    alike); ``ratio`` is ours over JaxMARL's."""
     import jax
 
     import swarm_marl
 
-    rows = []
-    ours = swarm_marl.jax_env(scenario, n_agents=n)
-    rows.append({"system": f"swarm_marl.jax_env({scenario!r})", "B": b, "N": n, "T": t,
-                 **rollout_rate(ours, b, t, repeats)})
+    systems = [(f"swarm_marl.jax_env({scenario!r})", swarm_marl.jax_env(scenario, n_agents=n))]
     if peer:
         try:
             from swarm_marl.jax.env import _quiet_stdout
@@ -92,14 +103,22 @@ def measure(b: int = 256, n: int = 10, t: int = 100, repeats: int = 5,
         except ImportError:  # pragma: no cover - jaxmarl is in the jax extra
             jaxmarl = None
         if jaxmarl is not None:
-            mpe = jaxmarl.make("MPE_simple_spread_v3", num_agents=n, num_landmarks=n,
-                               action_type=CONTINUOUS_ACT)
-            rows.append({"system": "JaxMARL MPE_simple_spread_v3", "B": b, "N": n, "T": t,
-                         **rollout_rate(mpe, b, t, repeats)})
-            for r in rows:
-                r["ratio"] = r["agent_steps_per_s"] / rows[-1]["agent_steps_per_s"]
-    for r in rows:
-        r["device"] = str(jax.devices()[0])
+            systems.append(("JaxMARL MPE_simple_spread_v3", jaxmarl.make(
+                "MPE_simple_spread_v3", num_agents=n, num_landmarks=n,
+                action_type=CONTINUOUS_ACT)))
+    compiled = [compile_rollout(env, b, t) for _, env in systems]
+    times = [[] for _ in systems]
+    for r in range(repeats):
+        for i, (run, _) in enumerate(compiled):
+            times[i].append(_time(run, r))
+    rows = []
+    for (name, env), (_, compile_s), ts in zip(systems, compiled, times):
+        rows.append({"system": name, "B": b, "N": n, "T": t,
+                     **_rates(len(env.agents), b, t, statistics.median(ts), compile_s),
+                     "device": str(jax.devices()[0])})
+    if len(rows) > 1:
+        for r in rows:
+            r["ratio"] = r["agent_steps_per_s"] / rows[-1]["agent_steps_per_s"]
     return rows
 
 
@@ -118,7 +137,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--b", type=int, default=256, help="swarms (vmapped envs)")
     ap.add_argument("--n", type=int, default=10, help="agents per swarm")
-    ap.add_argument("--t", type=int, default=100, help="steps per timed scan")
+    ap.add_argument("--t", type=int, default=1000, help="steps per timed scan")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--scenario", default="aggregation")
     ap.add_argument("--no-peer", action="store_true", help="skip JaxMARL's simple_spread")

@@ -100,6 +100,23 @@ def test_jit_vmap_auto_reset_and_infos(env, batched):
                                rtol=1e-5, atol=1e-6)
 
 
+def test_auto_reset_is_jaxmarls(env, batched):
+    """``step`` draws a new start only where an episode ended, with JaxMARL's values."""
+    from jaxmarl.environments.multi_agent_env import MultiAgentEnv
+
+    reset, step = batched
+    obs, state = reset(jax.random.split(jax.random.key(8), 3))
+    state = state.replace(swarm=state.swarm.replace(t=jnp.array([0, 3, 1], jnp.int32)))
+    act = {a: jnp.full((3, 2), -0.4) for a in env.agents}
+    keys = jax.random.split(jax.random.key(9), 3)
+    got = step(keys, state, act)
+    want = jax.jit(jax.vmap(lambda k, s, a: MultiAgentEnv.step(env, k, s, a)))(keys, state, act)
+    np.testing.assert_array_equal(np.asarray(got[3]["__all__"]), [False, True, False])
+    for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+    np.testing.assert_array_equal(np.asarray(got[1].step), [1, 0, 2])  # lane 1 started again
+
+
 def test_jaxmarl_log_wrapper_takes_it(env):
     from jaxmarl.wrappers.baselines import LogWrapper
 

@@ -6,7 +6,8 @@ rollout managers) and PureJaxRL-style trainers take it unchanged:
 * ``agents`` are the PettingZoo names ``agent_0`` … ``agent_{n-1}``; ``num_agents``;
 * ``reset(key, options=None) -> (obs, state)`` and ``step(key, state, actions) -> (obs,
   state, rewards, dones, infos)``, pure and jittable, vmappable over keys; ``step`` resets a
-  swarm whose episode ended (``dones["__all__"]``), JaxMARL's auto-reset;
+  swarm whose episode ended (``dones["__all__"]``), JaxMARL's auto-reset, with the values of
+  :meth:`MultiAgentEnv.step` but drawing the new start only when one is needed (tested);
 * ``observation_space(agent)``, ``action_space(agent)``: :class:`jaxmarl.environments.spaces.Box`
   with the numpy env's bounds.
 
@@ -44,6 +45,7 @@ from flax import struct
 from swarm_marl.core.dynamics import wrap_heading as np_wrap_heading
 from swarm_marl.envs.batched import BASE_RESET_OPTIONS, build_scenario
 from swarm_marl.jax.core.dynamics import wrap_heading
+from swarm_marl.jax.core.perception import DENSE_MAX_N
 from swarm_marl.jax.scenarios import SwarmState, jax_scenario_for
 from swarm_marl.jax.scenarios.base import JaxScenario
 
@@ -176,6 +178,11 @@ class SwarmJaxEnv(_Base if HAVE_JAXMARL else _FallbackBase):
                                                (sc.action_size,), jnp.float32)
                               for a in self.agents}
         self.reset_options = BASE_RESET_OPTIONS + tuple(np_scenario.reset_options)
+        if p.n_agents > DENSE_MAX_N:
+            warnings.warn(f"n_agents={p.n_agents}: the JAX engine's dense perception costs "
+                          f"O(N^2)-O(N^3 log N) per swarm and step, the right choice up to about "
+                          f"{DENSE_MAX_N} robots; parallel_env (numba cell lists) scales further",
+                          stacklevel=3)
         _check_start(np_scenario)
 
     # -- JaxMARL metadata -----------------------------------------------------------------
@@ -217,6 +224,37 @@ class SwarmJaxEnv(_Base if HAVE_JAXMARL else _FallbackBase):
 
     def _env_state(self, swarm: SwarmState, obs) -> EnvState:
         return EnvState(swarm, obs, ~swarm.alive, jnp.bool_(False), swarm.t)
+
+    @partial(jax.jit, static_argnums=(0,))
+    def step(self, key, state: EnvState, actions, reset_state: EnvState | None = None):
+        """One step with JaxMARL's auto-reset: ``(obs, state, rewards, dones, infos)``, a swarm
+        whose episode ended (``dones["__all__"]``) starting again from ``reset(key_reset)``
+        (or from ``reset_state``), exactly as :meth:`MultiAgentEnv.step` (the same keys, the
+        same values).
+
+        The new start is drawn inside a ``while_loop`` that runs once for a swarm whose
+        episode ended and not at all otherwise: under ``vmap`` the loop runs when any swarm of
+        the batch needs it, so the start (rejection-sampled: connected, separated, obstacle
+        layouts, strongly connected digraphs) is not computed in every step only to be
+        discarded, as a ``select`` between the two would.
+        """
+        key, key_reset = jax.random.split(key)
+        obs_st, states_st, rewards, dones, infos = self.step_env(key, state, actions)
+        done = dones["__all__"]
+        if reset_state is not None:
+            obs_re = self.get_obs(reset_state)
+            pick = partial(jax.tree.map, lambda x, y: jax.lax.select(done, x, y))
+            return pick(obs_re, obs_st), pick(reset_state, states_st), rewards, dones, infos
+
+        def body(carry):
+            # the key travels in the carry (and changes) so that XLA cannot hoist the start
+            # out of the loop as loop-invariant code, which would draw it in every step again
+            obs_re, states_re = self.reset(carry[3])
+            return obs_re, states_re, jnp.bool_(False), jax.random.fold_in(carry[3], 1)
+
+        obs, states, _, _ = jax.lax.while_loop(lambda c: c[2], body,
+                                               (obs_st, states_st, done, key_reset))
+        return obs, states, rewards, dones, infos
 
     @partial(jax.jit, static_argnums=(0,))
     def step_env(self, key, state: EnvState, actions):

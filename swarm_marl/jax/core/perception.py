@@ -3,9 +3,12 @@ components and the pair metrics, all dense (as :class:`swarm_marl.core.LocalGrap
 numpy path; thesis Eq. 3.1.2, docs/theory.md §3.1).
 
 Dense means ``O(N²)`` memory and work per swarm (``O(N³ log N)`` for the components, by
-boolean transitive closure): the right choice up to a few hundred robots per swarm, which is
-where batched training runs (see :data:`DENSE_MAX_N`). Everything is computed every step; XLA
-drops what nobody reads (λ2 only with ``compute_lambda2``).
+boolean transitive closure): the right choice up to about :data:`DENSE_MAX_N` = 100 robots per
+swarm, which is where batched training runs. Measured on a 2-core CPU (one aggregation step,
+observations, rewards and metrics, per swarm): 0.011 ms at n = 10, 0.08 ms at 30, 0.56 ms at
+100, then 12.6 ms at 300 and 0.3 s at 1000, where the closure dominates; the numba engine's
+cell lists (:mod:`swarm_marl.core.accel`) are the choice for large swarms. Everything is
+computed every step; XLA drops what nobody reads (λ2 only with ``compute_lambda2``).
 """
 
 from __future__ import annotations
@@ -21,9 +24,9 @@ from swarm_marl.jax.core.geometry import TINY, pairwise_distances
 __all__ = ["DENSE_MAX_N", "Graph", "algebraic_connectivity", "closure_labels", "field_of_view",
            "gather_relative", "is_connected", "perceive", "select_neighbors"]
 
-#: the dense kernels are the right choice up to about this many robots per swarm (memory
-#: ``O(B·N²)``; a step at n = 10 is dominated by fixed costs, at n = 200 by the closure)
-DENSE_MAX_N = 256
+#: the dense kernels are the right choice up to about this many robots per swarm (see the
+#: module docstring; above it the ``O(N³ log N)`` closure of the components dominates a step)
+DENSE_MAX_N = 100
 
 
 class Graph(NamedTuple):

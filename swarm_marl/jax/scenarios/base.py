@@ -38,7 +38,6 @@ from swarm_marl.jax.core.dynamics import (
 )
 from swarm_marl.jax.core.faults import JaxFaults, draw_sensing_noise, draw_step_noise
 from swarm_marl.jax.core.geometry import integrate, saturate
-from swarm_marl.jax.core.geometry import pairwise_distances as pairwise_distances_j
 from swarm_marl.jax.core.perception import (
     Graph,
     algebraic_connectivity,
@@ -127,6 +126,12 @@ def jax_scenario_for(scenario: Scenario) -> "JaxScenario":
                      f"{sorted(c.name for c in _REGISTRY)}")
 
 
+def _squared_distances(pos: jnp.ndarray) -> jnp.ndarray:
+    """``||x_i - x_j||²`` ``(N, N)`` (the starts compare them with squared radii: no sqrt)."""
+    diff = pos[:, None, :] - pos[None, :, :]
+    return jnp.sum(diff * diff, axis=-1)
+
+
 class JaxScenario:
     """Base class of the JAX ports (see the module docstring).
 
@@ -191,20 +196,49 @@ class JaxScenario:
 
     def is_connected(self, pos: jnp.ndarray) -> jnp.ndarray:
         """Whether the proximity graph of ``pos`` (all robots) is connected."""
-        return is_connected(pairwise_distances_j(pos) <= self.params.visibility_radius)
+        r = self.params.visibility_radius
+        return is_connected(_squared_distances(pos) <= r * r)
 
     def too_close(self, pos: jnp.ndarray) -> jnp.ndarray:
         """``(N,)``: robots closer than ``collision_distance`` to a lower-indexed robot."""
         lower = jnp.tri(self.n, k=-1, dtype=bool)
-        return ((pairwise_distances_j(pos) < self.params.collision_distance) & lower).any(-1)
+        cd = self.params.collision_distance
+        return ((_squared_distances(pos) < cd * cd) & lower).any(-1)
+
+    #: redraw rounds of :meth:`separate` made from a pool of spare draws before any
+    #: ``while_loop``, and the pool's size (per swarm, shared by its candidate starts)
+    SEPARATION_ROUNDS: ClassVar[int] = 3
+    SEPARATION_POOL: ClassVar[int] = 8
 
     def separate(self, key, pos: jnp.ndarray) -> jnp.ndarray:
-        """``separated_start``: redraw the robots closer than ``collision_distance`` to a
-        lower-indexed one, up to ``max_init_tries`` rounds (the numpy start's first stage)."""
+        """``separated_start`` on candidate starts ``(C, N, d)``: round after round, every
+        robot closer than ``collision_distance`` to a lower-indexed one is redrawn, up to
+        ``max_init_tries`` rounds (the numpy start's first stage, on each candidate).
+
+        The first :attr:`SEPARATION_ROUNDS` rounds take their redraws, in order, from one pool
+        of :attr:`SEPARATION_POOL` spare draws, each used at most once (so every redraw is a
+        fresh uniform, as in numpy); a ``while_loop`` goes on only for a candidate still too
+        close after them or left without spares (rare: under ``vmap`` a loop runs as many
+        rounds as its worst lane, and drawing a spare for every robot would cost more
+        random numbers than the start itself).
+        """
         p = self.params
         if not p.separated_start:
             return pos
         s = p.spread
+        close_of = jax.vmap(self.too_close)
+        rounds = min(self.SEPARATION_ROUNDS, p.max_init_tries)
+        k_pool, key = jax.random.split(key)
+        pool = jax.random.uniform(k_pool, (self.SEPARATION_POOL, self.d), minval=-s, maxval=s)
+        used = jnp.int32(0)
+        for _ in range(rounds):
+            close = close_of(pos).reshape(-1)
+            slot = used + jnp.cumsum(close) - 1
+            take = close & (slot < self.SEPARATION_POOL)
+            fresh = pool[jnp.clip(slot, 0, self.SEPARATION_POOL - 1)].reshape(pos.shape)
+            pos = jnp.where(take.reshape(pos.shape[:2])[..., None], fresh, pos)
+            used = used + close.sum()
+        # a robot left without a spare is still close: the loop below redraws it
 
         def cond(st):
             return st[2].any() & (st[3] < p.max_init_tries)
@@ -212,10 +246,10 @@ class JaxScenario:
         def body(st):
             k, sub = jax.random.split(st[0])
             fresh = jax.random.uniform(sub, st[1].shape, minval=-s, maxval=s)
-            x = jnp.where(st[2][:, None], fresh, st[1])
-            return k, x, self.too_close(x), st[3] + 1
+            x = jnp.where(st[2][..., None], fresh, st[1])
+            return k, x, close_of(x), st[3] + 1
 
-        return jax.lax.while_loop(cond, body, (key, pos, self.too_close(pos), 0))[1]
+        return jax.lax.while_loop(cond, body, (key, pos, close_of(pos), rounds))[1]
 
     def connected_box(self, key) -> jnp.ndarray:
         """The base start: uniform in the box; with ``separated_start`` robots too close to
@@ -232,14 +266,14 @@ class JaxScenario:
         """
         p = self.params
         k_draw, k_sep, key = jax.random.split(key, 3)
+        s = p.spread
         if self.n == 1 or not (p.connected_start or p.separated_start):
             return self.uniform_box(k_draw)
         if not p.connected_start:
-            return self.separate(k_sep, self.uniform_box(k_draw))
+            return self.separate(k_sep, self.uniform_box(k_draw)[None])[0]
         c = min(self.start_candidates, p.max_init_tries + 1)
-        s = p.spread
         cand = jax.random.uniform(k_draw, (c, self.n, self.d), minval=-s, maxval=s)
-        cand = jax.vmap(self.separate)(jax.random.split(k_sep, c), cand)
+        cand = self.separate(k_sep, cand)
         ok = jax.vmap(self.is_connected)(cand)
         first = jnp.argmax(ok)  # the first connected one (0 when none is)
         pos = jnp.where(ok.any(), cand[first], cand[-1])
@@ -249,7 +283,7 @@ class JaxScenario:
 
         def body(st):
             k, k1, k2 = jax.random.split(st[0], 3)
-            pos = self.separate(k2, self.uniform_box(k1))
+            pos = self.separate(k2, self.uniform_box(k1)[None])[0]
             return k, pos, self.is_connected(pos), st[3] + 1
 
         return jax.lax.while_loop(cond, body, (key, pos, ok.any(), c))[1]
