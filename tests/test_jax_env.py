@@ -81,6 +81,8 @@ def test_jit_vmap_auto_reset_and_infos(env, batched):
                                              state, act)
         flat = np.stack([np.asarray(obs[a]) for a in env.agents])
         assert np.all(np.isfinite(flat))
+        space = env.observation_space("agent_0")
+        assert np.all((flat >= space.low) & (flat <= space.high))
         done = np.asarray(dones["__all__"])
         np.testing.assert_array_equal(done, k == 4)  # max_cycles = 4 truncates
         np.testing.assert_array_equal(np.asarray(state.step), 0 if k == 4 else k)  # auto-reset
@@ -181,3 +183,14 @@ def test_bad_config_fails_early_naming_the_parameter():
         swarm_marl.jax_env("aggregation", obs_mode="dict")
     with pytest.raises(ValueError, match="could not sample a connected"):
         swarm_marl.jax_env("aggregation", n_agents=20, init_spread=50.0, max_init_tries=2)
+
+
+@pytest.mark.slow
+def test_throughput_benchmark_runs():
+    from benchmarks.jax_env_fps import measure
+
+    rows = measure(b=2, n=3, t=30, repeats=1)
+    assert [r["system"].split("(")[0] for r in rows][0] == "swarm_marl.jax_env"
+    assert all(r["agent_steps_per_s"] > 0 for r in rows)
+    if len(rows) == 2:
+        assert rows[1]["ratio"] == 1.0

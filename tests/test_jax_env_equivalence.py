@@ -360,6 +360,8 @@ CASES = {
                                               "dynamics": "unicycle", "message_size": 3},
     "rendezvous-adjacency-3d": {"n_agents": 4, "dim": 3, "message_size": 2, "adjacency": [
         [0, 0.5, 0, 0], [0, 0, 0.5, 0.5], [0, 0, 0, 1.0], [0.25, 0.5, 0, 0]]},
+    "aggregation-lambda2-smooth": {"n_agents": 6, "compute_lambda2": True,
+                                   "saturation": "smooth", "interaction": "exponential"},
     # faults: failures, actuation and sensing noise, field of view
     "aggregation-faults-drift": {"n_agents": 6, "faults": {
         "failure_rate": 0.3, "failure_times": [3, -1, 0, -1, 5, -1], "failure_mode": "drift",
