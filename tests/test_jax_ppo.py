@@ -145,7 +145,7 @@ def test_the_numpy_forward_pass_is_the_flax_one(trained):
 
 def test_the_watchdog_names_a_hang_and_exits(tmp_path):
     code = ("import time\nfrom train.jax_ppo import Watchdog\n"
-            "dog = Watchdog('Rerun with --xla-single-thread.')\n"
+            "dog = Watchdog('Rerun with one seed per device.')\n"
             "with dog.watch('quick call', 5.0):\n    time.sleep(0.1)\n"
             "print('survived the quick call', flush=True)\n"
             "with dog.watch('chunk 3/20 (block_until_ready)', 1.0):\n    time.sleep(60)\n"
@@ -157,8 +157,35 @@ def test_the_watchdog_names_a_hang_and_exits(tmp_path):
     assert proc.returncode == jax_ppo.EXIT_HANG
     assert "survived the quick call" in proc.stdout and "not reached" not in proc.stdout
     assert "HANG: chunk 3/20 (block_until_ready) has not returned after" in proc.stderr
-    assert "--xla-single-thread" in proc.stderr
+    assert "Rerun with one seed per device." in proc.stderr
     assert "time.sleep" in proc.stderr or "line 8" in proc.stderr  # the stack of the hang
+
+
+def lapack_batch_dims(text: str) -> list[int]:
+    """The batch dimensions of every LAPACK custom call in a lowered program's text."""
+    import re
+
+    return [int(d) for d in re.findall(r'@lapack_\w+\(.*?num_batch_dims = "(\d+)"', text)]
+
+
+def test_the_seeds_networks_are_initialized_without_a_batched_lapack_call():
+    """A batched LAPACK kernel can deadlock jaxlib 0.10's CPU thread pool (docs/jax.md): the
+    initialization over seeds holds only unbatched QR factorizations, where vmap would batch
+    them; the training chunk holds none."""
+    import jax
+
+    args = jax_ppo.Args(n_agents=4, max_cycles=20, env_kwargs=json.dumps(ENV), hidden="16,16",
+                        n_envs=2)
+    fns = jax_ppo.make_train(args, jax_ppo.make_env(args), seed_axis=jax_ppo.SEED_AXIS)
+    keys = jax.vmap(jax.random.PRNGKey)(np.arange(5))
+    init_seeds, chunk_seeds = jax_ppo.over_seeds(fns)
+    ours = lapack_batch_dims(jax.jit(init_seeds).lower(keys).as_text())
+    vmapped = lapack_batch_dims(jax.jit(jax.vmap(fns["init"])).lower(keys).as_text())
+    assert len(ours) == len(vmapped) >= 6  # at least one QR per dense layer (3 + 3)
+    assert ours == [0] * len(ours)
+    assert min(vmapped) >= 1  # what a vmapped initialization would run
+    runners = jax.eval_shape(init_seeds, keys)
+    assert lapack_batch_dims(jax.jit(chunk_seeds).lower(runners).as_text()) == []
 
 
 @pytest.mark.parametrize("algorithm", ["ippo", "mappo"])

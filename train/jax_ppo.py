@@ -29,13 +29,17 @@ settings skips it. Training runs in ``--chunks`` jitted pieces; after each, the 
 moves and a checkpoint of every seed is written atomically (``<out>/.jax_ppo/``), from which
 an interrupted run resumes.
 
-Hangs. Some processes that ran several seeds vmapped inside one jitted program on this 2-core
-CPU never returned from ``block_until_ready`` (every thread idle). A watchdog thread guards
-every wait on the device: when a chunk has not returned after ``--watchdog-s`` seconds (or 20
-times the slowest chunk so far), it prints what hung and the workaround
-(``--xla-single-thread``, or fewer seeds per device) and exits with status
+Hangs. jaxlib 0.10's CPU LAPACK kernels split a batched factorization over XLA's intra-op
+thread pool and block on a counter until the pieces are done, from inside that same pool: when
+every worker of the pool (2 on a 2-core machine) runs such a kernel, each waits for pieces no
+worker is free to run, and the program never returns, every thread idle. The orthogonal
+initialization of the networks is a QR factorization, batched when the initialization is
+vmapped over seeds; so the seeds' networks are initialized one after the other
+(``lax.map``), one QR per call, and only the training is vmapped (docs/jax.md has the
+investigation and the native stacks). A watchdog thread guards every call into XLA: when one
+has not returned after ``--watchdog-s`` seconds (later chunks: 20 times the slowest one so
+far), it prints what hung, the Python stacks and the workaround, and exits with status
 :data:`EXIT_HANG` instead of waiting forever; a rerun resumes from the last checkpoint.
-docs/jax.md has the investigation.
 """
 
 from __future__ import annotations
@@ -50,6 +54,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
 
@@ -94,12 +99,12 @@ class Args:
     """steps of each swarm per update (an update learns from n_envs * rollout_steps frames)"""
     epochs: int = 4
     """passes over each rollout"""
-    minibatches: int = 8
+    minibatches: int = 64
     """minibatches per pass (each holds rollout frames / minibatches frames, every robot of
     them)"""
-    lr: float = 3e-4
+    lr: float = 1e-3
     """Adam learning rate"""
-    anneal_lr: bool = True
+    anneal_lr: bool = False
     """decay the learning rate linearly to 0 over the budget"""
     gamma: float = 0.99
     """discount factor"""
@@ -128,9 +133,6 @@ class Args:
     devices: int = 0
     """host devices the seeds are spread over with pmap (0: one per CPU core, at most one per
     seed; 1: every seed vmapped on one device)"""
-    xla_single_thread: bool = False
-    """run XLA's CPU kernels single-threaded (--xla_cpu_multi_thread_eigen=false), the
-    workaround for the XLA thread-pool deadlock described in docs/jax.md"""
     watchdog_s: float = 900.0
     """longest wait for the first chunk (compilation included); later chunks may take 20
     times the slowest one so far, at most this; 0: no watchdog"""
@@ -261,10 +263,20 @@ class Transition(NamedTuple):
     ep_return: Any  # (E,) the ended episode's return (mean over robots)
 
 
-def make_train(args: Args, env) -> dict[str, Any]:
+def _where_swarm(end, new, old):
+    """``new`` for the swarms whose episode ended (``end``: ``(E,)``), else ``old``."""
+    import jax.numpy as jnp
+
+    return jnp.where(end.reshape(end.shape + (1,) * (new.ndim - end.ndim)), new, old)
+
+
+def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
     """The pure functions of one seed's training: ``init(key) -> Runner`` and
     ``chunk(runner) -> (runner, metrics)`` (``updates`` PPO updates; metrics stacked over
-    them), plus the networks and sizes (``actor``, ``critic``, ``obs_dim``, ...)."""
+    them), plus the networks and sizes (``actor``, ``critic``, ``obs_dim``, ...).
+
+    ``seed_axis``: the name of the vmap axis over seeds that ``chunk`` runs under (see
+    :func:`over_seeds`), or None for one seed."""
     import flax.linen as nn
     import jax
     import jax.numpy as jnp
@@ -329,21 +341,20 @@ def make_train(args: Args, env) -> dict[str, Any]:
         return jnp.stack([d[a] for a in agents], axis=-2 if d[agents[0]].ndim else -1)
 
     def env_step(key, state, action):
-        """One swarm's step with auto-reset: ``(next obs, last obs, state, reward, done,
-        truncated, ep_end)``; ``last obs`` is the observation before the reset."""
-        k_step, k_reset = jax.random.split(key)
-        obs_st, state_st, rew, dones, infos = env.step_env(
-            k_step, state, {a: action[i] for i, a in enumerate(agents)})
-        obs_re, state_re = env.reset(k_reset)
-        end = dones["__all__"]
-        state = jax.tree.map(lambda r, s: jnp.where(end, r, s), state_re, state_st)
-        last = stack(obs_st)
-        nxt = jnp.where(end, stack(obs_re), last)
+        """One swarm's step, without reset: ``(last obs, state, reward, done, truncated,
+        ep_end)``."""
+        obs, state, rew, dones, infos = env.step_env(
+            key, state, {a: action[i] for i, a in enumerate(agents)})
         done = stack(dones)
         truncated = infos["truncated"] if "truncated" in infos else jnp.zeros_like(done)
-        return nxt, last, state, stack(rew), done, truncated & args.bootstrap_truncation, end
+        return stack(obs), state, stack(rew), done, truncated & args.bootstrap_truncation, \
+            dones["__all__"]
 
-    v_env_step = jax.vmap(env_step)
+    def reset(key):
+        obs, state = env.reset(key)
+        return stack(obs), state
+
+    v_env_step, v_reset = jax.vmap(env_step), jax.vmap(reset)
 
     def init(key):
         k_actor, k_critic, k_env, key = jax.random.split(key, 4)
@@ -355,18 +366,31 @@ def make_train(args: Args, env) -> dict[str, Any]:
                       jnp.zeros((E,)), key, jnp.int32(0))
 
     def rollout_step(runner: Runner, _):
-        key, k_act, k_env = jax.random.split(runner.key, 3)
+        key, k_act, k_env, k_reset = jax.random.split(runner.key, 4)
         mean, log_std = policy(runner.params, runner.obs)
         action = mean + jnp.exp(log_std) * jax.random.normal(k_act, mean.shape)
-        nxt, last, env_state, reward, done, truncated, end = v_env_step(
+        last, env_state, reward, done, truncated, end = v_env_step(
             jax.random.split(k_env, E), runner.env_state, jnp.clip(action, low, high))
+        # Auto-reset. A reset costs twice a step (the connected start is a rejection loop), so
+        # new starts (and the values of the last observations, for the truncation bootstrap)
+        # are computed only in the steps where an episode ended: a real branch, also under
+        # the vmap over seeds, whose seeds share the flag (seed_axis).
+        any_end = jnp.any(end)
+        if seed_axis is not None:
+            any_end = jax.lax.psum(any_end.astype(jnp.int32), seed_axis) > 0
+        fresh_obs, fresh_state, last_value = jax.lax.cond(
+            any_end,
+            lambda: (*v_reset(jax.random.split(k_reset, E)), values(runner.params, last)),
+            lambda: (last, env_state, jnp.zeros((E, n))))
+        pick = partial(_where_swarm, end)
+        env_state = jax.tree.map(pick, fresh_state, env_state)
         ep_return = runner.ep_return + jnp.sum(reward * runner.active, -1) / n
-        boot = jnp.where(truncated, args.gamma * values(runner.params, last), 0.0)
+        boot = jnp.where(truncated, args.gamma * last_value, 0.0)
         tr = Transition(runner.obs, action, log_prob(action, mean, log_std),
                         values(runner.params, runner.obs), reward + boot, done, runner.active,
                         end, ep_return)
         active = jnp.where(end[:, None], True, ~done)
-        runner = runner._replace(env_state=env_state, obs=nxt, active=active,
+        runner = runner._replace(env_state=env_state, obs=pick(fresh_obs, last), active=active,
                                  ep_return=jnp.where(end, 0.0, ep_return), key=key)
         return runner, tr
 
@@ -515,26 +539,37 @@ class Watchdog:
 
 
 # -- vectorizing over seeds -------------------------------------------------------------------
-def setup_devices(devices: int, n_seeds: int, single_thread: bool) -> int:
+def setup_devices(devices: int, n_seeds: int) -> int:
     """Ask XLA for host CPU devices before its backend starts; returns how many the seeds will
     be spread over (``devices``; 0: one per core, at most one per seed). Once JAX has started
     (e.g. inside another program) the devices it has are used."""
-    want = devices or min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-                          else os.cpu_count() or 1, n_seeds)
-    flags = os.environ.get("XLA_FLAGS", "")
-    if single_thread and "xla_cpu_multi_thread_eigen" not in flags:
-        os.environ["XLA_FLAGS"] = (flags + " --xla_cpu_multi_thread_eigen=false").strip()
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    want = devices or min(cores or 1, n_seeds)
     import jax
 
     try:
         jax.config.update("jax_num_cpu_devices", want)
-    except RuntimeError:  # the backend is up already: its flags and devices stay
-        if single_thread and "xla_cpu_multi_thread_eigen" not in flags:
-            print("jax_ppo: JAX had started before --xla-single-thread could apply; set "
-                  "XLA_FLAGS=--xla_cpu_multi_thread_eigen=false before starting Python",
-                  file=sys.stderr)
-    cpus = jax.devices("cpu")
-    return max(1, min(want, len(cpus)))
+    except RuntimeError:  # the backend is up already: its devices stay
+        pass
+    return max(1, min(want, len(jax.devices("cpu"))))
+
+
+#: the vmap axis over seeds (make_train's seed_axis)
+SEED_AXIS = "seeds"
+
+
+def over_seeds(fns: dict[str, Any]) -> tuple[Callable, Callable]:
+    """``init`` and ``chunk`` (of ``make_train(..., seed_axis=SEED_AXIS)``) over a leading axis
+    of seeds.
+
+    ``chunk`` is vmapped; ``init`` runs the seeds one after the other (``lax.map``): vmapped,
+    the orthogonal initialization would be one batched QR factorization, the jaxlib 0.10 CPU
+    kernel that can deadlock XLA's thread pool (see the module docstring).
+    """
+    import jax
+
+    return (lambda keys: jax.lax.map(fns["init"], keys)), \
+        jax.vmap(fns["chunk"], axis_name=SEED_AXIS)
 
 
 def _fingerprint(args: Args, kw: dict, seed: int) -> dict:
@@ -606,24 +641,26 @@ def main(argv: list[str] | None = None) -> list[dict]:
         return [results[s] for s in seeds]
 
     # -- devices: must be settled before JAX starts ---------------------------------------------
-    n_dev = setup_devices(args.devices, len(todo), args.xla_single_thread)
+    n_dev = setup_devices(args.devices, len(todo))
     import jax
     import jax.numpy as jnp
 
     env = make_env(args)
-    fns = make_train(args, env)
+    fns = make_train(args, env, seed_axis=SEED_AXIS)
     per_dev = -(-len(todo) // n_dev)
     padded = todo + [todo[-1]] * (per_dev * n_dev - len(todo))  # pads are dropped at the end
 
     # -- seeding: the seed alone fixes a run --------------------------------------------------
     keys = jnp.stack([jax.random.PRNGKey(s) for s in padded]).reshape(n_dev, per_dev, -1)
     devs = jax.devices("cpu")[:n_dev]
-    init = jax.pmap(jax.vmap(fns["init"]), devices=devs)
-    chunk = jax.pmap(jax.vmap(fns["chunk"]), devices=devs, donate_argnums=0)
+    init_seeds, chunk_seeds = over_seeds(fns)
+    init = jax.pmap(init_seeds, devices=devs)
+    chunk = jax.pmap(chunk_seeds, devices=devs, donate_argnums=0)
 
-    hint = (f"It ran {per_dev} seed(s) per device on {n_dev} device(s). Rerun the same "
-            f"command (it resumes from the last checkpoint) with --xla-single-thread, or with "
-            f"fewer seeds per device (--devices, or fewer --seeds per process).")
+    hint = (f"It ran {per_dev} seed(s) per device on {n_dev} device(s). A kernel that waits on "
+            f"XLA's CPU thread pool from inside it (jaxlib 0.10's batched LAPACK kernels) is the "
+            f"known cause: run one seed per device (--devices {len(todo)}), or a jaxlib that runs "
+            f"them inline. Rerunning the same command resumes from the last checkpoint.")
     dog = Watchdog(hint) if args.watchdog_s > 0 else None
 
     def wait(what: str, limit: float, fn: Callable[[], Any]) -> Any:
@@ -633,7 +670,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
             return fn()
 
     ckpt = _ckpt_path(args, todo, kw)
-    runner = init(keys)
+    # every call into XLA is watched: compilation, dispatch and the wait for the result
+    runner = wait("init (compilation and first call)", args.watchdog_s,
+                  lambda: jax.block_until_ready(init(keys)))
     history: list[dict[str, np.ndarray]] = []
     start_chunk = 0
     if args.resume and ckpt.exists():
@@ -651,24 +690,25 @@ def main(argv: list[str] | None = None) -> list[dict]:
     bar = _progress(args, total_chunks * steps_per_chunk, start_chunk * steps_per_chunk,
                     f"jax_{args.algorithm} {args.scenario} seeds {todo}")
     t_train = time.time()
-    slowest = 0.0
+    chunk_s: list[float] = []
     trained = (total_chunks - start_chunk) * steps_per_chunk * len(todo)  # this invocation
     for c in range(start_chunk, total_chunks):
         t0 = time.time()
-        limit = args.watchdog_s if slowest == 0 else min(args.watchdog_s, max(60.0, 20 * slowest))
-        runner, metrics = chunk(runner)
-        metrics = wait(f"chunk {c + 1}/{total_chunks} (block_until_ready)", limit,
-                       lambda m=metrics: jax.device_get(jax.block_until_ready(m)))
-        slowest = max(slowest, time.time() - t0)
+        # the first chunk compiles; later ones may take 20 times the slowest so far
+        limit = args.watchdog_s if not chunk_s else min(args.watchdog_s, max(60.0, 20 * max(chunk_s)))
+        runner, metrics = wait(f"chunk {c + 1}/{total_chunks} (dispatch and block_until_ready)",
+                               limit, lambda r=runner: jax.block_until_ready(chunk(r)))
+        leaves = wait("checkpoint (device_get)", limit,
+                      lambda r=runner, m=metrics: jax.device_get((jax.tree.leaves(r), m)))
+        chunk_s.append(time.time() - t0)
+        leaves, metrics = leaves
         history.append({k: np.asarray(v) for k, v in metrics.items()})
-        ret = np.nanmean(history[-1]["episode_return"][..., -1]) \
-            if np.isfinite(history[-1]["episode_return"][..., -1]).any() else float("nan")
+        last = history[-1]["episode_return"][..., -1]
         if bar is not None:
             bar.update(steps_per_chunk)
-            bar.set_postfix_str(f"return {ret:.2f}")
+            if np.isfinite(last).any():
+                bar.set_postfix_str(f"return {np.nanmean(last):.2f}")
         # checkpoint: every seed's runner and the curve so far
-        leaves = wait("checkpoint (device_get)", limit,
-                      lambda r=runner: jax.device_get(jax.tree.leaves(r)))
         arrays = {f"leaf_{i}": np.asarray(x) for i, x in enumerate(leaves)}
         arrays.update({f"hist_{k}_{name}": v for k, h in enumerate(history) for name, v in h.items()})
         arrays.update(n_leaves=np.asarray(len(leaves)), chunk=np.asarray(c + 1))
@@ -698,7 +738,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
             "train_fp": _fingerprint(args, kw, s), "args": dataclasses.asdict(args),
             "frames": updates * fns["agent_steps_per_update"] // fns["n_agents"],
             "agent_steps": updates * fns["agent_steps_per_update"],
-            "train_s": wall / len(todo), "train_wall_s": wall, "trained_with_seeds": todo,
+            "train_s": wall / len(todo), "train_wall_s": wall, "chunk_s": chunk_s,
+            "trained_with_seeds": todo,
             "devices": n_dev, "seeds_per_device": per_dev, "jax": jax.__version__,
             "curve": {"frames": [a / fns["n_agents"] for a in agent_steps],
                       "agent_steps": agent_steps,
