@@ -95,7 +95,10 @@ class JaxRendezvous(JaxScenario):
     # -- hooks ----------------------------------------------------------------------------
     def initial_state(self, key, options) -> SwarmState:
         """Base start plus the communication draws, redrawn until strongly connected (up to
-        ``max_init_tries`` times; the positions too unless given)."""
+        ``max_init_tries`` times; the positions too unless given). Where numpy raises (a given
+        start whose deterministic digraph is not strongly connected, or no such digraph
+        within the tries) nothing can raise inside ``jit``: the last draw is kept, and its
+        ``strongly_connected`` extra (the ``strongly_connected`` metric) says so."""
         p = self.params
         n = self.n
         k_base, k_links, k_loop, k_vals, k_seed = jax.random.split(key, 5)
