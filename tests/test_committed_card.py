@@ -68,5 +68,8 @@ def test_a_default_card_does_not_reuse_the_v0_runs(tmp_path):
     res = bm.main(["--no-train", "--out", str(copy), "--quiet", "--jobs", "1",
                    "--scenarios", "aggregation"])
     assert res["counts"]["skipped"] == 0 and res["counts"]["pending"] > 0
-    with pytest.raises(ValueError, match="latest versions only"):
-        bm.main(["--out", str(copy), "--quiet", "--scenario-version", "0"])
+    with pytest.raises(ValueError, match="needs training.*latest versions only"):
+        bm._run(bm._jobs(bm._resolve(bm.Args(scenarios="aggregation", scenario_version=0,
+                                              out=str(copy))))[0],
+                bm._resolve(bm.Args(scenarios="aggregation", scenario_version=0,
+                                    out=str(copy))), copy)

@@ -34,7 +34,8 @@ returns and consensus error are the same with 10 at n = 10, 30 and 100).
 Scoring (docs/theory.md §7.7): every evaluation episode reports success, the safety cost
 (robot-steps in violation; never part of the return) and the return. ``card.md`` opens with a
 headline table per scenario that ranks every policy by success rate, then cost, then return;
-the best analytic law is chosen the same way, and in the normalised score a run that pays cost
+the normalised score's 1 is the scenario's reference law (``Scenario.REFERENCE_LAW``, else the
+best ranked law), and a run that pays cost
 on a task its best law solves at zero cost scores at most 1 there (``card.safe_score``), so a
 policy that breaks the safety constraint is never presented as beating a law that keeps it.
 
@@ -182,6 +183,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_marl.scenarios import get_scenario
 from train.common import atomic_write_json, parse_args
 
 # every name imported from the modules below is also the package's: the tests, the scripts and
@@ -219,6 +221,8 @@ from .config import (  # noqa: F401
     _set_threads,
     _show_progress,
     _train_kwargs,
+    env_name,
+    scenario_version,
 )
 from .evaluation import _analytic, _evaluate_all, _rollout, _save_npz, scale_reason
 from .sb3_runner import _sb3_policy, _train_sb3
@@ -254,6 +258,11 @@ def _run(job: dict, args: Args, out: Path, work: bool = True) -> tuple[dict | No
         policy = _sb3_policy(job, run_dir) if sb3 else _load_benchmarl_policy(job, args, run_dir)
         done = "evaluated"
     else:
+        if scenario_version(args, job["scenario"]) != get_scenario(job["scenario"]).version:
+            raise ValueError(f"{job['name']} needs training, but --scenario-version "
+                             f"{args.scenario_version} is not {job['scenario']!r}'s latest: the "
+                             "card trains on the latest versions only (an earlier version's "
+                             "finished runs are still re-evaluated and written)")
         run_dir.mkdir(parents=True, exist_ok=True)
         for stale in ("result.json", "policy.pt", "trajectory.npz"):
             (run_dir / stale).unlink(missing_ok=True)
@@ -277,7 +286,7 @@ def _run(job: dict, args: Args, out: Path, work: bool = True) -> tuple[dict | No
         done = "trained"
     t0 = time.time()
     ev = _evaluate_all(job["scenario"], policy, job["task_kwargs"], args, learned=True)
-    traj = _rollout(job["scenario"], policy, EVAL_SEED0, job["task_kwargs"])
+    traj = _rollout(env_name(args, job["scenario"]), policy, EVAL_SEED0, job["task_kwargs"])
     _save_npz(run_dir / "trajectory.npz", positions=traj, seed=np.array(EVAL_SEED0))
     result.update(ev)
     result.update(facts, eval_s=time.time() - t0, weights=weights.name,

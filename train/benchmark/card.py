@@ -33,6 +33,7 @@ from .config import (
     _scale_ns,
     _seeds,
     _train_kwargs,
+    env_name,
 )
 from .evaluation import _rollout
 
@@ -186,6 +187,9 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
           "see `train.benchmark.SCENARIO_PARAMS`). "
           f"Training seeds {', '.join(map(str, _seeds(args.seeds)))}; evaluation on seeds "
           f"{EVAL_SEED0}–{EVAL_SEED0 + args.eval_episodes - 1} (the same starts for every policy). "
+          "Scenario versions: " + ", ".join(f"`{env_name(args, sc)}`" if args.scenario_version
+                                            is not None else f"`{sc}` (latest)"
+                                            for sc in scenarios) + ". "
           "± is the 95 % CI: over training seeds for learned rows (the `episodes` column then "
           "counts seeds; each seed's value is its mean over the evaluation episodes), over "
           "episodes for the analytic laws and random.", ""]
@@ -249,7 +253,11 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
         ref = {rec["policy"]: rec["return"] for rec in summary if rec["policy"] not in labels}
         laws = {rec["policy"]: rec for rec in summary
                 if rec["policy"] not in labels and rec["policy"] not in REFERENCES}
-        best = min(laws, key=lambda k: rank_key(laws[k])) if laws else None
+        # the normalising law: the scenario's reference law (the one its scoring is checked
+        # against, docs/scoring.md), else the best ranked law
+        reference = swarm_marl.get_scenario(env_name(args, sc)).REFERENCE_LAW
+        best = reference if reference in laws else \
+            (min(laws, key=lambda k: rank_key(laws[k])) if laws else None)
         # normalised scores per run (and per episode of the stand-still reference)
         scores: dict[str, list[float]] = {}
         denom = (ref[best] - ref["random"]) if best else 0.0
@@ -373,14 +381,14 @@ def _trajectory_plot(scenario: str, args: Args, out: Path, results: list[dict],
     from . import plots as card_plots
 
     base = _train_kwargs(args, scenario)
-    env = swarm_marl.parallel_env(scenario, **base)
+    env = swarm_marl.parallel_env(env_name(args, scenario), **base)
     env.reset(seed=EVAL_SEED0)
     state = env.swarm_state
     trajs: dict[str, np.ndarray] = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for name in ["random", *_laws(out, scenario)]:
-            trajs[name] = _rollout(scenario, PolicySpec(name), EVAL_SEED0, base)
+            trajs[name] = _rollout(env_name(args, scenario), PolicySpec(name), EVAL_SEED0, base)
     first = min(_seeds(args.seeds))
     for label in labels:
         for r in results:

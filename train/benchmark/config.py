@@ -176,11 +176,7 @@ def _resolve(args: Args) -> Args:
             if args.scenario_version not in versions:
                 raise ValueError(f"--scenario-version must be one of {versions} for {sc!r}, got "
                                  f"{args.scenario_version}")
-            if args.train and args.scenario_version != versions[-1]:
-                raise ValueError(f"--scenario-version {args.scenario_version} is not {sc!r}'s "
-                                 f"latest ({versions[-1]}): the card trains and evaluates the "
-                                 "latest versions only; an earlier version's card is rewritten "
-                                 "from its finished runs with --no-train")
+
     return args
 
 
@@ -238,6 +234,18 @@ def scenario_version(args: Args, scenario: str) -> int:
         args.scenario_version
 
 
+def env_name(args: Args, scenario: str) -> str:
+    """The registered name the card's environments of ``scenario`` are built from: the
+    scenario's own (its latest version) or ``<scenario>_v<N>`` with ``--scenario-version``."""
+    return scenario if args.scenario_version is None else f"{scenario}_v{args.scenario_version}"
+
+
+#: what an evaluation records, in the evaluation fingerprint: 2 = success and safety cost per
+#: episode (docs/theory.md §7.7) beside the return; runs evaluated before are re-evaluated from
+#: their weights, not retrained
+EVAL_METRICS = 2
+
+
 def _scale_ns(args: Args) -> list[int]:
     return sorted({args.n_agents, *_cells(args.scale_agents)})
 
@@ -271,7 +279,8 @@ def _fingerprints(args: Args, job: dict) -> tuple[dict, dict]:
         for k in ("sb3_num_swarms", "sb3_n_steps", "sb3_batch_size", "sb3_n_epochs"):
             train.pop(k)
     ev = {"eval_episodes": args.eval_episodes, "scale_agents": _scale_ns(args),
-          "scale_episodes": args.scale_episodes, "eval_seed0": EVAL_SEED0}
+          "scale_episodes": args.scale_episodes, "eval_seed0": EVAL_SEED0,
+          "metrics": EVAL_METRICS}
     return train, ev
 
 

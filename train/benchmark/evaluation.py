@@ -28,6 +28,7 @@ from .config import (
     _fingerprints,
     _scale_ns,
     _train_kwargs,
+    env_name,
     scenario_version,
 )
 
@@ -100,6 +101,7 @@ def _evaluate_all(scenario: str, policy, base: dict, args: Args, learned: bool) 
     {n: {seed: digest}}, "not_applicable": {n: reason}}`` (n as strings, JSON keys)."""
     out: dict[str, dict] = {"episodes": {}, "starts": {}, "start_positions": {},
                             "env_kwargs": {}, "not_applicable": {}, "eval_failed": {}}
+    scenario = env_name(args, scenario)
     for n in _scale_ns(args):
         reason = scale_reason(scenario, base, n) if learned else None
         if reason:
@@ -169,7 +171,7 @@ def _analytic(scenario: str, args: Args, out: Path, work: bool = True) -> tuple[
         return None, "todo"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        laws = applicable_baselines(scenario, base)
+        laws = applicable_baselines(env_name(args, scenario), base)
     t0 = time.time()
     policies = {}
     for name in [*REFERENCES, *laws]:
