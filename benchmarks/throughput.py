@@ -21,6 +21,14 @@ of repeats; the core alone stays as one labelled row:
   attraction within r, sum, saturation, Euler; no observations, rewards or metrics) — the floor
   for this kind of code.
 
+* ``jax``: the JAX trainer :mod:`train.jax_ppo` (IPPO and MAPPO with one seed, IPPO with 10
+  seeds in one program; 64-64 MLPs) end to end at n = 10 against BenchMARL's MAPPO-MLP loop
+  (one seed) on ``torchrl_env`` with the same network sizes and update budget (the card's:
+  2000-frame batches from 10 swarms, 10 epochs of 5 minibatches of 400 frames), both loops
+  timed in the run, first chunk / iteration excluded (compilation, warm-up; the JAX rows "with
+  compilation" keep it); and, without ``--quick``, ``train.jax_ppo``'s defaults on 10 seeds x
+  1.3M agent-steps (the card's budget per run), its wall time printed under the table.
+
 Peers are skipped when their package is not installed (``pip install vmas mpe2``).
 
 On a machine whose speed drifts during the run, ``--rounds R`` runs the whole set R times, one
@@ -30,7 +38,7 @@ median of its R round medians, its min – max spans every repeat of every round
 
 Usage::
 
-    python -m benchmarks.throughput [--quick] [--only parallel,sb3,torchrl,batched] [--rounds R]
+    python -m benchmarks.throughput [--quick] [--only parallel,sb3,torchrl,batched,jax] [--rounds R]
         [--json out.json]
 """
 
@@ -341,6 +349,133 @@ def run_floor(quick: bool) -> list[dict]:
     return out
 
 
+# -- the JAX trainer against BenchMARL's loop ---------------------------------------------------
+#: the card's PPO budget per batch (train.benchmark's defaults): 2000 frames from 10 swarms of 10
+#: robots (200 steps each), 10 epochs of 5 minibatches of 400 frames, 64-64 MLPs
+PPO_LOOP = {"n_agents": 10, "n_envs": 10, "frames": 2000, "epochs": 10, "minibatch": 400,
+            "cells": (64, 64)}
+#: the card's env (train.benchmark): 200-step episodes, 9 neighbour slots
+PPO_TASK = {"n_agents": 10, "max_cycles": 200, "max_neighbors": 9}
+#: the card's budget per run, agent-steps (130,000 frames of 10 robots)
+CARD_AGENT_STEPS = 1_300_000
+
+
+def _jax_ppo(argv: list[str], process: bool = False) -> list[dict]:
+    """``train.jax_ppo`` with ``argv`` into a temporary folder, no evaluation: in this process,
+    or (``process``) as its own ``python -m train.jax_ppo``, which picks its host devices before
+    JAX starts, as from the command line."""
+    import json
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    from train import jax_ppo
+
+    with tempfile.TemporaryDirectory(prefix="jax_ppo_fps_") as out:
+        argv = argv + ["--out", out, "--eval-episodes", "0", "--no-progress", "--no-resume",
+                       "--max-cycles", str(PPO_TASK["max_cycles"]), "--env-kwargs",
+                       json.dumps({"max_neighbors": PPO_TASK["max_neighbors"]})]
+        if not process:
+            return jax_ppo.main(argv)
+        subprocess.run([sys.executable, "-m", "train.jax_ppo", *argv], check=True)
+        results = [json.loads(p.read_text()) for p in Path(out).glob("*/result.json")]
+        return sorted(results, key=lambda r: r["seed"])
+
+
+def run_jax(quick: bool) -> list[dict]:
+    """train.jax_ppo against BenchMARL's MAPPO loop, same network sizes and update budget."""
+    try:
+        import jax  # noqa: F401
+    except ImportError:
+        return []
+    c = PPO_LOOP
+    per_update = c["frames"] * c["n_agents"]
+    updates = 4 if quick else 8
+    out = []
+    for algorithm in ("ippo", "mappo"):
+        (res,) = _jax_ppo(["--algorithm", algorithm, "--seeds", "0-0",
+                           "--total-agent-steps", str(updates * per_update),
+                           "--chunks", str(updates), "--n-envs", str(c["n_envs"]),
+                           "--rollout-steps", str(c["frames"] // c["n_envs"]),
+                           "--epochs", str(c["epochs"]),
+                           "--minibatches", str(c["frames"] // c["minibatch"]),
+                           "--hidden", ",".join(map(str, c["cells"]))])
+        rates = [per_update / t for t in res["chunk_s"][1:]]  # the first chunk compiles
+        name = f"swarm_marl train.jax_ppo {algorithm.upper()} (1 seed"
+        for label, rate, lo, hi in (
+                (name + ")", per_update * len(rates) / sum(res["chunk_s"][1:]), min(rates),
+                 max(rates)),
+                (name + ", with compilation)", res["agent_steps"] / res["train_wall_s"], None,
+                 None)):
+            out.append({"system": label, "n_agents": c["n_agents"], "num_envs": c["n_envs"],
+                        "peer_group": "ppo_loop", "agent_steps_per_s": rate,
+                        "min": lo if lo is not None else rate, "max": hi if hi is not None else rate,
+                        "peak_mem_bytes": None})
+        print(f"  jax_ppo {algorithm}: {out[-2]['agent_steps_per_s']:.4g} "
+              f"({out[-1]['agent_steps_per_s']:.4g} with compilation)", file=sys.stderr)
+    # the same budget per seed, 10 seeds in one program (its own process: two host devices)
+    (res, *rest) = _jax_ppo(["--seeds", "0-9", "--total-agent-steps", str(updates * per_update),
+                             "--chunks", str(updates), "--n-envs", str(c["n_envs"]),
+                             "--rollout-steps", str(c["frames"] // c["n_envs"]),
+                             "--epochs", str(c["epochs"]),
+                             "--minibatches", str(c["frames"] // c["minibatch"]),
+                             "--hidden", ",".join(map(str, c["cells"]))], process=True)
+    seeds = 1 + len(rest)
+    rates = [seeds * per_update / t for t in res["chunk_s"][1:]]
+    out.append({"system": f"swarm_marl train.jax_ppo IPPO ({seeds} seeds in one program)",
+                "n_agents": c["n_agents"], "num_envs": c["n_envs"], "peer_group": "ppo_loop",
+                "agent_steps_per_s": seeds * per_update * len(rates) / sum(res["chunk_s"][1:]),
+                "min": min(rates), "max": max(rates), "peak_mem_bytes": None})
+    print(f"  jax_ppo ippo {seeds} seeds: {out[-1]['agent_steps_per_s']:.4g}", file=sys.stderr)
+    out.append(_benchmarl_loop(quick))
+    if not quick:  # the card's budget on 10 seeds with train.jax_ppo's defaults
+        results = _jax_ppo(["--seeds", "0-9", "--total-agent-steps", str(CARD_AGENT_STEPS)],
+                           process=True)
+        wall = results[0]["train_wall_s"]
+        out.append({"system": "swarm_marl train.jax_ppo IPPO (defaults, 10 seeds x 1.3M)",
+                    "n_agents": c["n_agents"], "num_envs": results[0]["args"]["n_envs"],
+                    "peer_group": "jax_seeds",
+                    "agent_steps_per_s": sum(r["agent_steps"] for r in results) / wall,
+                    "min": None, "max": None, "peak_mem_bytes": None, "wall_s": wall,
+                    "seeds": len(results), "agent_steps_per_seed": results[0]["agent_steps"]})
+        out[-1]["min"] = out[-1]["max"] = out[-1]["agent_steps_per_s"]
+        print(f"  jax_ppo 10 seeds: {wall:.1f} s", file=sys.stderr)
+    return out
+
+
+def _benchmarl_loop(quick: bool) -> dict:
+    """BenchMARL's MAPPO-MLP loop (benchmarks.benchmarl_fps) on torchrl_env with the card's task,
+    64-64 MLPs and update budget; agent-steps/s of collection + training."""
+    import dataclasses
+    from unittest import mock
+
+    from benchmarl.models import MlpConfig
+
+    from benchmarks.benchmarl_fps import run
+    from swarm_marl.envs.benchmarl_tasks import SwarmTask
+
+    c = PPO_LOOP
+    base = MlpConfig.get_from_yaml()
+    cells = list(c["cells"])
+    # benchmarl_fps.run takes BenchMARL's default MLP (256-256) for the policy and the critic
+    with mock.patch.object(MlpConfig, "get_from_yaml",
+                           lambda *a, **k: dataclasses.replace(base, num_cells=cells)):
+        r = run(SwarmTask.AGGREGATION.get_task(dict(PPO_TASK)), c["frames"], 3 if quick else 4,
+                c["n_envs"], minibatch_iters=c["epochs"], minibatch_size=c["minibatch"])
+    rate = r["loop_fps"] * c["n_agents"]
+    print(f"  benchmarl mappo loop: {rate:.4g}", file=sys.stderr)
+    return {"system": "BenchMARL MAPPO-MLP loop (torchrl_env)", "n_agents": c["n_agents"],
+            "num_envs": c["n_envs"], "peer_group": "ppo_loop", "agent_steps_per_s": rate,
+            "min": rate, "max": rate, "peak_mem_bytes": None, "benchmarl": r}
+
+
+def jax_summary(results: list[dict]) -> str:
+    """The lines printed under the table for the ``jax`` part (the 10-seed wall time)."""
+    return "\n".join(f"{r['system']}: {r['seeds']} seeds x {r['agent_steps_per_seed']} "
+                     f"agent-steps in {r['wall_s']:.1f} s of training (target: under 300 s)"
+                     for r in results if "wall_s" in r)
+
+
 # -- report ---------------------------------------------------------------------------------
 def fmt_rate(v: float) -> str:
     for unit, s in ((1e6, "M"), (1e3, "k")):
@@ -396,7 +531,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="shorter repeats")
     ap.add_argument("--only", default="parallel,sb3,torchrl,batched",
-                    help="comma list: parallel, sb3, torchrl, batched")
+                    help="comma list: parallel, sb3, torchrl, batched, jax (not run by default)")
     ap.add_argument("--lambda2", action="store_true", help="also time the batched core with λ2")
     ap.add_argument("--rounds", type=int, default=1,
                     help="time the whole set this many times, one round after another (>= 1); "
@@ -406,9 +541,9 @@ def main(argv: list[str] | None = None) -> dict:
     if args.rounds < 1:
         ap.error(f"--rounds must be >= 1, got {args.rounds}")
     parts = set(args.only.split(","))
-    unknown = parts - {"parallel", "sb3", "torchrl", "batched"}
+    unknown = parts - {"parallel", "sb3", "torchrl", "batched", "jax"}
     if unknown:
-        ap.error(f"--only takes parallel, sb3, torchrl, batched; got {sorted(unknown)}")
+        ap.error(f"--only takes parallel, sb3, torchrl, batched, jax; got {sorted(unknown)}")
     rounds = []
     for k in range(args.rounds):
         if args.rounds > 1:
@@ -423,6 +558,8 @@ def main(argv: list[str] | None = None) -> dict:
           f"numpy {info['numpy']}" + (f"; median of {args.rounds} rounds"
                                       if args.rounds > 1 else ""))
     print(table(results))
+    if "jax" in parts:
+        print(jax_summary(results))
     if args.json:
         atomic_write_text(args.json, json.dumps({"info": info, "results": results}, indent=1))
     return {"info": info, "results": results}
@@ -449,6 +586,8 @@ def _one_round(args, parts: set[str]) -> list[dict]:
         results += run_vmas(args.quick, tuple(sorted(vmas_shapes)), ("flocking",))
         if "batched" in parts:
             results += run_vmas(args.quick, BATCHED, ("navigation",))
+    if "jax" in parts:
+        results += run_jax(args.quick)
     return results
 
 

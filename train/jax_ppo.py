@@ -82,8 +82,9 @@ class Args:
     algorithm: str = "ippo"
     """ippo (critic on the robot's observation) or mappo (centralised critic on the global
     state: every robot's observation)"""
-    seeds: str = "0"
-    """training seeds: N (0..N-1), A-B, or a comma list; they train together as one program"""
+    seeds: str = "1"
+    """training seeds: N (seeds 0..N-1), A-B (e.g. 0-9; one seed: 3-3), or a comma list; they
+    train together as one program"""
     total_agent_steps: int = 1_300_000
     """budget per seed in agent-steps (one step of one robot; the card's: 130,000 frames of 10
     robots), rounded up to whole updates"""
@@ -117,7 +118,7 @@ class Args:
     ent_coef: float = 0.0
     """entropy bonus coefficient"""
     max_grad_norm: float = 0.5
-    """global gradient-norm clip"""
+    """gradient-norm clip, of the policy's and of the critic's gradients apart"""
     hidden: str = "64,64"
     """hidden layer sizes of the actor and of the critic"""
     activation: str = "tanh"
@@ -334,8 +335,17 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
         done = count // (args.epochs * args.minibatches)
         return args.lr * (1.0 - done / n_updates) if args.anneal_lr else args.lr
 
-    tx = optax.chain(optax.clip_by_global_norm(args.max_grad_norm),
-                     optax.adam(schedule, eps=1e-5))
+    # one Adam per network, each with its own gradient-norm clip (JaxMARL's MAPPO keeps
+    # separate train states): under one global norm the critic's gradient, large while the
+    # values are far off, would shrink the policy's
+    def adam():
+        return optax.chain(optax.clip_by_global_norm(args.max_grad_norm),
+                           optax.adam(schedule, eps=1e-5))
+
+    tx = optax.multi_transform(
+        {"policy": adam(), "critic": adam()},
+        lambda p: {"actor": jax.tree.map(lambda _: "policy", p["actor"]), "log_std": "policy",
+                   "critic": jax.tree.map(lambda _: "critic", p["critic"])})
 
     def stack(d):
         return jnp.stack([d[a] for a in agents], axis=-2 if d[agents[0]].ndim else -1)
@@ -622,7 +632,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     check_args(args)
     seeds = _parse_seeds(args.seeds)
     if not seeds or len(set(seeds)) != len(seeds):
-        raise ValueError(f"--seeds must name distinct seeds, got {args.seeds!r}")
+        raise ValueError(f"--seeds must name distinct seeds (N: seeds 0..N-1; A-B; one seed: "
+                         f"A-A), got {args.seeds!r}")
     kw = task_kwargs(args)
     out = Path(args.out)
 
