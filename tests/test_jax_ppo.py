@@ -222,15 +222,17 @@ def test_bad_settings_fail_early_naming_the_parameter(tmp_path, bad, match):
 
 
 @pytest.mark.slow
-def test_ippo_learns_aggregation_beyond_standing_still(tmp_path):
-    """A short IPPO run (4 robots, 50-step episodes) beats the zero policy on the same
-    seeded evaluation episodes."""
-    argv = ["--n-agents", "4", "--max-cycles", "50", "--env-kwargs", json.dumps(ENV),
-            "--total-agent-steps", "200000", "--n-envs", "16", "--rollout-steps", "50",
-            "--epochs", "4", "--minibatches", "8", "--seeds", "0-1", "--eval-episodes", "10",
-            "--no-progress", "--out", str(tmp_path)]
-    results = jax_ppo.main(argv)
-    learned = np.mean([r["return"] for res in results for r in res["episodes"]["4"]])
+def test_ippo_learns_aggregation_at_the_cards_budget(tmp_path):
+    """Two seeds at the card's budget and env (1.31M agent-steps, 10 robots, 200-step episodes)
+    with the defaults: on the card's evaluation episodes each policy is far above standing still
+    (zero: about -69) and near the best law (about -16.6; docs/jax.md: -20.5 over 10 seeds)."""
+    env = {"max_neighbors": 9}
+    results = jax_ppo.main(["--max-cycles", "200", "--env-kwargs", json.dumps(env),
+                            "--seeds", "0-1", "--eval-episodes", "10", "--no-progress",
+                            "--out", str(tmp_path)])
+    learned = [np.mean([r["return"] for r in res["episodes"]["10"]]) for res in results]
     zero = evaluate_mod.evaluate("aggregation", ["zero"], list(range(1000, 1010)),
-                                 {"n_agents": 4, "max_cycles": 50, **ENV}, progress=False)
-    assert learned > np.mean([r["return"] for r in zero]) + 1.0
+                                 {"n_agents": 10, "max_cycles": 200, **env}, progress=False)
+    zero = np.mean([r["return"] for r in zero])
+    assert min(learned) > zero + 30, (learned, zero)
+    assert min(learned) > -30, learned
