@@ -96,6 +96,7 @@ nav:
       - TorchRL: training/torchrl.md
       - BenchMARL: training/benchmarl.md
       - RLlib: rllib.md
+      - JAX (jax_env, train.jax_ppo): jax.md
   - Results:
       - Evaluating and comparing: evaluation.md
       - Learned vs analytic: results.md

@@ -1,9 +1,10 @@
 """Evaluate policies on identical seeded episodes and write a metrics table.
 
 Runs any mix of ``random``, the analytic baselines (``baselines.names()``) and trained SB3
-models (``ppo:PATH.zip`` / ``sac:PATH.zip``) on the same seeded initial conditions of one
-scenario (``env.reset(seed=s)`` draws the same start for every policy), and writes the table as
-Markdown, CSV and JSON with 95 % confidence intervals over seeds.
+models (``ppo:PATH.zip`` / ``sac:PATH.zip``) and ``train.jax_ppo`` runs (``jax:RUN_FOLDER``) on
+the same seeded initial conditions of one scenario (``env.reset(seed=s)`` draws the same start
+for every policy), and writes the table as Markdown, CSV and JSON with 95 % confidence
+intervals over seeds.
 
     python -m train.evaluate --scenario aggregation --policies random,local_aggregation --seeds 10
     python -m train.evaluate --scenario aggregation --policies ppo:runs/x/model.zip --n-agents 20 \
@@ -125,7 +126,7 @@ _MODELS: dict[str, Any] = {}
 def _model_policy(spec: str, env) -> Callable[[dict], dict]:
     kind, path = spec.split(":", 1)
     if kind not in ("ppo", "sac"):
-        raise ValueError(f"model policies are 'ppo:PATH' or 'sac:PATH', got {spec!r}")
+        raise ValueError(f"model policies are 'ppo:PATH', 'sac:PATH' or 'jax:PATH', got {spec!r}")
     if spec not in _MODELS:
         import stable_baselines3 as sb3
 
@@ -349,7 +350,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--scenario", default="aggregation")
     ap.add_argument("--policies", default="random,local_aggregation",
                     help="comma list: random, zero (stand still), goal_seeker (straight at the goal), "
-                         "baseline names, ppo:PATH, sac:PATH")
+                         "baseline names, ppo:PATH, sac:PATH (Stable-Baselines3 zips), "
+                         "jax:PATH (a train.jax_ppo run folder)")
     ap.add_argument("--seeds", default="5", help="N (0..N-1), A-B, or a comma list")
     ap.add_argument("--n-agents", type=int, default=10)
     ap.add_argument("--max-cycles", type=int, default=None, help="episode length (scenario default)")
