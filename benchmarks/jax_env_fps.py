@@ -113,9 +113,10 @@ def measure(b: int = 256, n: int = 10, t: int = 1000, repeats: int = 5,
             times[i].append(_time(run, r))
     rows = []
     for (name, env), (_, compile_s), ts in zip(systems, compiled, times):
+        k = len(env.agents) * b * t
         rows.append({"system": name, "B": b, "N": n, "T": t,
                      **_rates(len(env.agents), b, t, statistics.median(ts), compile_s),
-                     "device": str(jax.devices()[0])})
+                     "min": k / max(ts), "max": k / min(ts), "device": str(jax.devices()[0])})
     if len(rows) > 1:
         for r in rows:
             r["ratio"] = r["agent_steps_per_s"] / rows[-1]["agent_steps_per_s"]

@@ -21,13 +21,17 @@ of repeats; the core alone stays as one labelled row:
   attraction within r, sum, saturation, Euler; no observations, rewards or metrics) — the floor
   for this kind of code.
 
-* ``jax``: the JAX trainer :mod:`train.jax_ppo` (IPPO and MAPPO with one seed, IPPO with 10
-  seeds in one program; 64-64 MLPs) end to end at n = 10 against BenchMARL's MAPPO-MLP loop
-  (one seed) on ``torchrl_env`` with the same network sizes and update budget (the card's:
-  2000-frame batches from 10 swarms, 10 epochs of 5 minibatches of 400 frames), both loops
-  timed in the run, first chunk / iteration excluded (compilation, warm-up; the JAX rows "with
-  compilation" keep it); and, without ``--quick``, ``train.jax_ppo``'s defaults on 10 seeds x
-  1.3M agent-steps (the card's budget per run), its wall time printed under the table.
+* ``jax``: ``swarm_marl.jax_env`` env-only on every scenario at (B = 256, n = 10) against
+  JaxMARL's MPE ``simple_spread`` with 10 agents at the same B (:mod:`benchmarks.jax_env_fps`:
+  jit, vmap over the swarms, ``lax.scan`` over 1000 steps, auto-reset, random actions); and the
+  JAX trainer :mod:`train.jax_ppo` end to end at n = 10 against BenchMARL's
+  MAPPO-MLP loop (one seed) on ``torchrl_env``, with the same network sizes and update budget,
+  at two budgets (:func:`ppo_budgets`): the card's (``train.benchmark``'s PPO defaults; IPPO
+  and MAPPO with one seed, IPPO with 10 seeds in one program) and ``train.jax_ppo``'s own
+  defaults (IPPO, one seed), each loop configured the same and timed in the run, first chunk /
+  iteration excluded (compilation, warm-up; the row "with compilation" keeps it); and, without
+  ``--quick``, ``train.jax_ppo``'s defaults on 10 seeds x 1.3M agent-steps (the card's budget
+  per run), its wall time printed under the table.
 
 Peers are skipped when their package is not installed (``pip install vmas mpe2``).
 
@@ -350,14 +354,38 @@ def run_floor(quick: bool) -> list[dict]:
 
 
 # -- the JAX trainer against BenchMARL's loop ---------------------------------------------------
-#: the card's PPO budget per batch (train.benchmark's defaults): 2000 frames from 10 swarms of 10
-#: robots (200 steps each), 10 epochs of 5 minibatches of 400 frames, 64-64 MLPs
-PPO_LOOP = {"n_agents": 10, "n_envs": 10, "frames": 2000, "epochs": 10, "minibatch": 400,
-            "cells": (64, 64)}
-#: the card's env (train.benchmark): 200-step episodes, 9 neighbour slots
-PPO_TASK = {"n_agents": 10, "max_cycles": 200, "max_neighbors": 9}
+#: the card's env (train.benchmark): 10 robots, the scenario's own horizon, 9 neighbour slots
+PPO_TASK = {"n_agents": 10, "max_neighbors": 9}
 #: the card's budget per run, agent-steps (130,000 frames of 10 robots)
 CARD_AGENT_STEPS = 1_300_000
+
+
+def ppo_budgets() -> dict[str, dict]:
+    """The two update budgets both loops are timed at, each the same for the JAX trainer and
+    BenchMARL's loop: ``card``, train.benchmark's PPO defaults (``--frames-per-batch`` from
+    ``--n-envs`` swarms, ``--ppo-epochs`` passes in minibatches of ``--ppo-minibatch`` frames,
+    ``--mlp-cells``), and ``jax_defaults``, train.jax_ppo's own (``--n-envs`` x
+    ``--rollout-steps`` frames, ``--epochs`` passes of ``--minibatches`` minibatches,
+    ``--hidden``). Read from the two Args dataclasses, so the benchmark follows their defaults."""
+    from train.benchmark.config import Args as CardArgs
+    from train.jax_ppo import Args as JaxArgs
+
+    card, jx = CardArgs(), JaxArgs()
+    frames = jx.n_envs * jx.rollout_steps
+    return {
+        "card": {"n_envs": card.n_envs, "frames": card.frames_per_batch,
+                 "epochs": card.ppo_epochs, "minibatch": card.ppo_minibatch,
+                 "cells": tuple(int(c) for c in card.mlp_cells.split(","))},
+        "jax_defaults": {"n_envs": jx.n_envs, "frames": frames, "epochs": jx.epochs,
+                         "minibatch": frames // jx.minibatches,
+                         "cells": tuple(int(c) for c in jx.hidden.split(","))},
+    }
+
+
+def _budget_label(name: str, c: dict) -> str:
+    return (f"{'the card' if name == 'card' else 'jax_ppo defaults'}: {c['frames']}-frame "
+            f"batches from {c['n_envs']} swarms, {c['epochs']} epochs x minibatches of "
+            f"{c['minibatch']} frames")
 
 
 def _jax_ppo(argv: list[str], process: bool = False) -> list[dict]:
@@ -373,7 +401,7 @@ def _jax_ppo(argv: list[str], process: bool = False) -> list[dict]:
 
     with tempfile.TemporaryDirectory(prefix="jax_ppo_fps_") as out:
         argv = argv + ["--out", out, "--eval-episodes", "0", "--no-progress", "--no-resume",
-                       "--max-cycles", str(PPO_TASK["max_cycles"]), "--env-kwargs",
+                       "--n-agents", str(PPO_TASK["n_agents"]), "--env-kwargs",
                        json.dumps({"max_neighbors": PPO_TASK["max_neighbors"]})]
         if not process:
             return jax_ppo.main(argv)
@@ -382,70 +410,104 @@ def _jax_ppo(argv: list[str], process: bool = False) -> list[dict]:
         return sorted(results, key=lambda r: r["seed"])
 
 
-def run_jax(quick: bool) -> list[dict]:
-    """train.jax_ppo against BenchMARL's MAPPO loop, same network sizes and update budget."""
+def _budget_argv(c: dict, updates: int, seeds: str) -> list[str]:
+    per_update = c["frames"] * PPO_TASK["n_agents"]
+    return ["--seeds", seeds, "--total-agent-steps", str(updates * per_update),
+            "--chunks", str(updates), "--n-envs", str(c["n_envs"]),
+            "--rollout-steps", str(c["frames"] // c["n_envs"]), "--epochs", str(c["epochs"]),
+            "--minibatches", str(c["frames"] // c["minibatch"]),
+            "--hidden", ",".join(map(str, c["cells"]))]
+
+
+def _row(system: str, c: dict, group: str, rate: float, lo: float | None = None,
+         hi: float | None = None, **extra) -> dict:
+    return {"system": system, "n_agents": PPO_TASK["n_agents"], "num_envs": c["n_envs"],
+            "peer_group": group, "agent_steps_per_s": rate,
+            "min": rate if lo is None else lo, "max": rate if hi is None else hi,
+            "peak_mem_bytes": None, **extra}
+
+
+#: the env-only rows of the ``jax`` part: (B, n) and the scenarios timed (JaxMARL's
+#: ``simple_spread`` with n agents and n landmarks beside the first)
+JAX_ENV = {"b": 256, "n": 10, "scenarios": ("aggregation", "obstacles", "path_following",
+                                            "rendezvous")}
+
+
+def run_jax_env(quick: bool) -> list[dict]:
+    """``swarm_marl.jax_env`` env-only (jit + vmap over B swarms + ``lax.scan``, JaxMARL's
+    auto-reset, random actions) against JaxMARL's MPE ``simple_spread`` at the same (B, n):
+    :func:`benchmarks.jax_env_fps.measure`, peer group ``jax_env``."""
     try:
         import jax  # noqa: F401
     except ImportError:
         return []
-    c = PPO_LOOP
-    per_update = c["frames"] * c["n_agents"]
-    updates = 4 if quick else 8
+    from benchmarks.jax_env_fps import measure
+
     out = []
-    for algorithm in ("ippo", "mappo"):
-        (res,) = _jax_ppo(["--algorithm", algorithm, "--seeds", "0-0",
-                           "--total-agent-steps", str(updates * per_update),
-                           "--chunks", str(updates), "--n-envs", str(c["n_envs"]),
-                           "--rollout-steps", str(c["frames"] // c["n_envs"]),
-                           "--epochs", str(c["epochs"]),
-                           "--minibatches", str(c["frames"] // c["minibatch"]),
-                           "--hidden", ",".join(map(str, c["cells"]))])
-        rates = [per_update / t for t in res["chunk_s"][1:]]  # the first chunk compiles
-        name = f"swarm_marl train.jax_ppo {algorithm.upper()} (1 seed"
-        for label, rate, lo, hi in (
-                (name + ")", per_update * len(rates) / sum(res["chunk_s"][1:]), min(rates),
-                 max(rates)),
-                (name + ", with compilation)", res["agent_steps"] / res["train_wall_s"], None,
-                 None)):
-            out.append({"system": label, "n_agents": c["n_agents"], "num_envs": c["n_envs"],
-                        "peer_group": "ppo_loop", "agent_steps_per_s": rate,
-                        "min": lo if lo is not None else rate, "max": hi if hi is not None else rate,
-                        "peak_mem_bytes": None})
-        print(f"  jax_ppo {algorithm}: {out[-2]['agent_steps_per_s']:.4g} "
-              f"({out[-1]['agent_steps_per_s']:.4g} with compilation)", file=sys.stderr)
-    # the same budget per seed, 10 seeds in one program (its own process: two host devices)
-    (res, *rest) = _jax_ppo(["--seeds", "0-9", "--total-agent-steps", str(updates * per_update),
-                             "--chunks", str(updates), "--n-envs", str(c["n_envs"]),
-                             "--rollout-steps", str(c["frames"] // c["n_envs"]),
-                             "--epochs", str(c["epochs"]),
-                             "--minibatches", str(c["frames"] // c["minibatch"]),
-                             "--hidden", ",".join(map(str, c["cells"]))], process=True)
-    seeds = 1 + len(rest)
-    rates = [seeds * per_update / t for t in res["chunk_s"][1:]]
-    out.append({"system": f"swarm_marl train.jax_ppo IPPO ({seeds} seeds in one program)",
-                "n_agents": c["n_agents"], "num_envs": c["n_envs"], "peer_group": "ppo_loop",
-                "agent_steps_per_s": seeds * per_update * len(rates) / sum(res["chunk_s"][1:]),
-                "min": min(rates), "max": max(rates), "peak_mem_bytes": None})
-    print(f"  jax_ppo ippo {seeds} seeds: {out[-1]['agent_steps_per_s']:.4g}", file=sys.stderr)
-    out.append(_benchmarl_loop(quick))
+    for i, scenario in enumerate(JAX_ENV["scenarios"][:1] if quick else JAX_ENV["scenarios"]):
+        rows = measure(b=JAX_ENV["b"], n=JAX_ENV["n"], t=200 if quick else 1000,
+                       repeats=2 if quick else 5, scenario=scenario, peer=i == 0)
+        for r in rows:
+            name = r["system"] if r["system"].startswith("swarm_marl") else \
+                f"{r['system']} (JAX, vmap + scan)"
+            out.append({"system": name + (" env-only" if name.startswith("swarm_marl") else ""),
+                        "n_agents": r["N"], "num_envs": r["B"], "peer_group": "jax_env",
+                        "agent_steps_per_s": r["agent_steps_per_s"], "min": r["min"],
+                        "max": r["max"], "peak_mem_bytes": None})
+            print(f"  {out[-1]['system']}: {r['agent_steps_per_s']:.4g}", file=sys.stderr)
+    return out
+
+
+def run_jax(quick: bool) -> list[dict]:
+    """train.jax_ppo against BenchMARL's MAPPO loop, same network sizes and update budget, at
+    each of :func:`ppo_budgets` (peer groups ``ppo_card`` and ``ppo_jax_defaults``)."""
+    try:
+        import jax  # noqa: F401
+    except ImportError:
+        return []
+    out = []
+    updates = 4 if quick else 8
+    for name, c in ppo_budgets().items():
+        group = f"ppo_{name}"
+        per_update = c["frames"] * PPO_TASK["n_agents"]
+        for algorithm in ("ippo", "mappo") if name == "card" else ("ippo",):
+            (res,) = _jax_ppo(["--algorithm", algorithm, *_budget_argv(c, updates, "0-0")])
+            rates = [per_update / t for t in res["chunk_s"][1:]]  # the first chunk compiles
+            system = f"swarm_marl train.jax_ppo {algorithm.upper()} (1 seed; {_budget_label(name, c)})"
+            out.append(_row(system, c, group, per_update * len(rates) / sum(res["chunk_s"][1:]),
+                            min(rates), max(rates)))
+            if name == "card":
+                out.append(_row(system.replace("1 seed;", "1 seed, with compilation;"), c,
+                                group + "_compiled", res["agent_steps"] / res["train_wall_s"]))
+            print(f"  jax_ppo {algorithm} ({name}): {out[-1]['agent_steps_per_s']:.4g}",
+                  file=sys.stderr)
+        if name == "card":  # the same budget per seed, 10 seeds in one program (two host devices)
+            (res, *rest) = _jax_ppo(_budget_argv(c, updates, "0-9"), process=True)
+            seeds = 1 + len(rest)
+            rates = [seeds * per_update / t for t in res["chunk_s"][1:]]
+            out.append(_row(f"swarm_marl train.jax_ppo IPPO ({seeds} seeds in one program; "
+                            f"{_budget_label(name, c)})", c, group,
+                            seeds * per_update * len(rates) / sum(res["chunk_s"][1:]),
+                            min(rates), max(rates)))
+            print(f"  jax_ppo ippo {seeds} seeds: {out[-1]['agent_steps_per_s']:.4g}",
+                  file=sys.stderr)
+        out.append(_benchmarl_loop(quick, name, c))
     if not quick:  # the card's budget on 10 seeds with train.jax_ppo's defaults
         results = _jax_ppo(["--seeds", "0-9", "--total-agent-steps", str(CARD_AGENT_STEPS)],
                            process=True)
         wall = results[0]["train_wall_s"]
-        out.append({"system": "swarm_marl train.jax_ppo IPPO (defaults, 10 seeds x 1.3M)",
-                    "n_agents": c["n_agents"], "num_envs": results[0]["args"]["n_envs"],
-                    "peer_group": "jax_seeds",
-                    "agent_steps_per_s": sum(r["agent_steps"] for r in results) / wall,
-                    "min": None, "max": None, "peak_mem_bytes": None, "wall_s": wall,
-                    "seeds": len(results), "agent_steps_per_seed": results[0]["agent_steps"]})
-        out[-1]["min"] = out[-1]["max"] = out[-1]["agent_steps_per_s"]
+        c = ppo_budgets()["jax_defaults"]
+        out.append(_row("swarm_marl train.jax_ppo IPPO (defaults, 10 seeds x 1.3M)", c,
+                        "jax_seeds", sum(r["agent_steps"] for r in results) / wall,
+                        wall_s=wall, seeds=len(results),
+                        agent_steps_per_seed=results[0]["agent_steps"]))
         print(f"  jax_ppo 10 seeds: {wall:.1f} s", file=sys.stderr)
     return out
 
 
-def _benchmarl_loop(quick: bool) -> dict:
+def _benchmarl_loop(quick: bool, name: str, c: dict) -> dict:
     """BenchMARL's MAPPO-MLP loop (benchmarks.benchmarl_fps) on torchrl_env with the card's task,
-    64-64 MLPs and update budget; agent-steps/s of collection + training."""
+    the budget ``c``'s MLPs and update budget; agent-steps/s of collection + training."""
     import dataclasses
     from unittest import mock
 
@@ -454,7 +516,6 @@ def _benchmarl_loop(quick: bool) -> dict:
     from benchmarks.benchmarl_fps import run
     from swarm_marl.envs.benchmarl_tasks import SwarmTask
 
-    c = PPO_LOOP
     base = MlpConfig.get_from_yaml()
     cells = list(c["cells"])
     # benchmarl_fps.run takes BenchMARL's default MLP (256-256) for the policy and the critic
@@ -462,11 +523,10 @@ def _benchmarl_loop(quick: bool) -> dict:
                            lambda *a, **k: dataclasses.replace(base, num_cells=cells)):
         r = run(SwarmTask.AGGREGATION.get_task(dict(PPO_TASK)), c["frames"], 3 if quick else 4,
                 c["n_envs"], minibatch_iters=c["epochs"], minibatch_size=c["minibatch"])
-    rate = r["loop_fps"] * c["n_agents"]
-    print(f"  benchmarl mappo loop: {rate:.4g}", file=sys.stderr)
-    return {"system": "BenchMARL MAPPO-MLP loop (torchrl_env)", "n_agents": c["n_agents"],
-            "num_envs": c["n_envs"], "peer_group": "ppo_loop", "agent_steps_per_s": rate,
-            "min": rate, "max": rate, "peak_mem_bytes": None, "benchmarl": r}
+    rate = r["loop_fps"] * PPO_TASK["n_agents"]
+    print(f"  benchmarl mappo loop ({name}): {rate:.4g}", file=sys.stderr)
+    return _row(f"BenchMARL MAPPO-MLP loop (torchrl_env; {_budget_label(name, c)})", c,
+                f"ppo_{name}", rate, benchmarl=r)
 
 
 def jax_summary(results: list[dict]) -> str:
@@ -587,7 +647,7 @@ def _one_round(args, parts: set[str]) -> list[dict]:
         if "batched" in parts:
             results += run_vmas(args.quick, BATCHED, ("navigation",))
     if "jax" in parts:
-        results += run_jax(args.quick)
+        results += run_jax_env(args.quick) + run_jax(args.quick)
     return results
 
 

@@ -58,3 +58,26 @@ def test_throughput_refuses_bad_arguments(argv, match, capsys):
     with pytest.raises(SystemExit):
         throughput.main(argv)
     assert match in capsys.readouterr().err
+
+
+def test_jax_speed_budgets_follow_both_trainers_defaults():
+    """benchmarks.throughput --only jax times both loops at the card's PPO budget and at
+    train.jax_ppo's: each read from its Args, so a changed default changes what is timed."""
+    from benchmarks import throughput
+    from train.benchmark.config import Args as CardArgs
+    from train.jax_ppo import Args as JaxArgs
+
+    card, jx = CardArgs(), JaxArgs()
+    got = throughput.ppo_budgets()
+    assert got["card"] == {"n_envs": card.n_envs, "frames": card.frames_per_batch,
+                           "epochs": card.ppo_epochs, "minibatch": card.ppo_minibatch,
+                           "cells": tuple(map(int, card.mlp_cells.split(",")))}
+    frames = jx.n_envs * jx.rollout_steps
+    assert got["jax_defaults"]["frames"] == frames
+    assert got["jax_defaults"]["minibatch"] * jx.minibatches == frames
+    # the argv handed to train.jax_ppo reproduces the budget exactly
+    argv = throughput._budget_argv(got["card"], 3, "0-0")
+    opts = dict(zip(argv[::2], argv[1::2]))
+    assert int(opts["--n-envs"]) * int(opts["--rollout-steps"]) == card.frames_per_batch
+    assert card.frames_per_batch // int(opts["--minibatches"]) == card.ppo_minibatch
+    assert int(opts["--total-agent-steps"]) == 3 * card.frames_per_batch * card.n_agents
