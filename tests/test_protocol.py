@@ -205,6 +205,48 @@ def test_pairwise_improvement():
         [("c", "a")]
 
 
+# ---- cells as {task: runs}: other seed counts per task, missing tasks
+
+
+def test_cells_by_task_give_the_matrix_values_on_a_full_matrix():
+    m = np.random.default_rng(15).random((6, 3))
+    by_task = {t: m[:, j] for j, t in enumerate(["a", "b", "c"])}
+    rec = P.aggregate_tasks(by_task, reps=400, seed=0)
+    full = P.aggregate({"x": m}, tasks=["a", "b", "c"], reps=400, seed=0)["x"]
+    for key in ("iqm", "mean"):
+        assert rec[key] == pytest.approx(full[key])
+    assert rec["low"] <= rec["iqm"] <= rec["high"]
+    assert rec["mean_low"] <= rec["mean"] <= rec["mean_high"]
+    assert (rec["runs"], rec["tasks"]) == ({"a": 6, "b": 6, "c": 6}, 3)
+    for t, task in rec["per_task"].items():
+        assert task["iqm"] == pytest.approx(full["per_task"][t]["iqm"])
+    taus = np.linspace(0, 1, 11)
+    fraction, band = P.profile_tasks(by_task, taus, reps=300, seed=0)
+    np.testing.assert_allclose(fraction, P.performance_profile({"x": m}, taus, 10, 0)["x"][0])
+    assert band.shape == (2, 11) and np.all(band[0] <= fraction + 1e-12)
+    y = np.random.default_rng(16).random((4, 3)) + 0.3
+    out = P.improvement_tasks(by_task, {t: y[:, j] for j, t in enumerate("abc")}, 300, 0)
+    assert out["p"] == pytest.approx(_brute_poi(m, y))
+    assert out["low"] <= out["p"] <= out["high"] and out["tasks"] == ["a", "b", "c"]
+    assert rec == P.aggregate_tasks(by_task, reps=400, seed=0)  # reproducible
+
+
+def test_cells_with_other_seed_counts_per_task():
+    # 0..9 on one task, 0.5 x 9 on the other: 19 pooled scores, 4 cut per end
+    rec = P.aggregate_tasks({"a": np.arange(10) / 10, "b": np.full(9, 0.5)}, reps=300, seed=1)
+    assert rec["iqm"] == pytest.approx((0.4 + 10 * 0.5) / 11)
+    assert rec["mean"] == pytest.approx((0.45 + 0.5) / 2)  # each task once
+    assert rec["runs"] == {"a": 10, "b": 9}
+    assert rec["per_task"]["a"]["iqm"] == pytest.approx(0.45)
+    # P(X > Y) over the shared task only
+    out = P.improvement_tasks({"b": [0.2, 0.3, 0.8]}, {"a": [0.0], "b": [0.3, 0.7, 0.9]}, 200, 0)
+    assert out["p"] == pytest.approx(2.5 / 9) and out["tasks"] == ["b"]
+    with pytest.raises(ValueError, match="share no task"):
+        P.improvement_tasks({"a": [1.0]}, {"b": [1.0]})
+    with pytest.raises(ValueError, match="per_task is empty"):
+        P.aggregate_tasks({})
+
+
 # ---- bad input fails early, naming the parameter
 
 

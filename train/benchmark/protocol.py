@@ -12,6 +12,15 @@ differ in their number of runs. The kernels (:func:`iqm`, :func:`mean_score`,
 :func:`probability_of_improvement`) broadcast over leading batch axes, ``(..., runs, tasks)``,
 which is how :func:`stratified_bootstrap_ci` evaluates all its resamples in a few calls.
 
+A cell of the card is not always a matrix: a task may have lost a seed (a partial card) or be
+missing (an evaluation-only cell of one task). :func:`aggregate_tasks`, :func:`profile_tasks`
+and :func:`improvement_tasks` take one cell as ``{task: runs}``, each task's scores a 1-D array
+of its own length, and resample each task's runs on their own (the stratified bootstrap, each
+task one stratum). Their IQM and profiles pool every run × task score (each run counts once, so
+a task with more runs weighs more), their mean is the mean over tasks of the per-task means
+(each task counts once); on a full matrix both are :func:`iqm` and :func:`mean_score` of it. The
+probability of improvement of two cells averages over the tasks they share.
+
 Why numpy and not rliable underneath (tried with pandas 3.1.2, numpy 2.4.6, scipy 1.17.1,
 Python 3.11): rliable 1.2.0, the latest, requires ``arch>=5.3.1,<8``. ``arch`` 7.0.0-7.2.0 raise
 ``TypeError: deprecate_kwarg() missing 1 required positional argument: 'new_arg_name'`` at
@@ -33,8 +42,9 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 __all__ = ["iqm", "mean_score", "stratified_bootstrap_ci", "aggregate", "performance_profile",
-           "probability_of_improvement", "pairwise_improvement", "plot_performance_profiles",
-           "plot_probability_of_improvement"]
+           "probability_of_improvement", "pairwise_improvement", "aggregate_tasks",
+           "profile_tasks", "improvement_tasks", "tail_improvement",
+           "plot_performance_profiles", "plot_probability_of_improvement"]
 
 Seed = int | np.random.Generator | None
 # resamples are drawn in chunks of about this many scores, to bound memory at any reps
@@ -268,6 +278,133 @@ def pairwise_improvement(score_dict: Mapping[str, np.ndarray],
                                          rng, confidence)
         out[(a, b)] = {"p": probability_of_improvement(mats[a], mats[b]), "low": lo, "high": hi}
     return out
+
+
+def _columns(per_task: Mapping[str, Sequence[float]], name: str) -> list[np.ndarray]:
+    """One cell's ``{task: runs}`` as ``(runs_t, 1)`` arrays, or a ValueError naming ``name``."""
+    if not per_task:
+        raise ValueError(f"{name} is empty: it needs at least one task")
+    return [_scores(np.asarray(v, dtype=float), f"{name}[{t!r}]", batched=True)
+            for t, v in per_task.items()]
+
+
+def _pooled_iqm_and_mean(*cols: np.ndarray) -> np.ndarray:
+    return np.stack([iqm(np.concatenate(cols, axis=-2)),
+                     np.mean([c.mean(axis=(-2, -1)) for c in cols], axis=0)], axis=-1)
+
+
+def aggregate_tasks(per_task: Mapping[str, Sequence[float]], reps: int = 2000,
+                    seed: Seed = None, confidence: float = 0.95) -> dict:
+    """IQM and mean of one cell over its tasks, whose numbers of runs may differ, with their
+    stratified-bootstrap intervals; on each task too.
+
+    Args:
+        per_task: ``{task: 1-D scores of that task's runs}``.
+        reps: bootstrap resamples per interval.
+        seed: an int or Generator (one stream for every interval); None: fresh.
+        confidence: coverage of the intervals.
+
+    Returns:
+        ``{"iqm", "low", "high", "mean", "mean_low", "mean_high", "runs": {task: runs},
+        "tasks", "per_task": {task: {"iqm", "low", "high", "mean", "mean_low", "mean_high",
+        "runs"}}}``; the IQM pools every run × task score, the mean is over tasks of the
+        per-task means (on a full ``(runs, tasks)`` matrix: :func:`aggregate`'s values).
+    """
+    cols = _columns(per_task, "per_task")
+    rng = np.random.default_rng(seed)
+    (lo, mean_lo), (hi, mean_hi) = stratified_bootstrap_ci(tuple(cols), _pooled_iqm_and_mean,
+                                                           reps, rng, confidence)
+    point = _pooled_iqm_and_mean(*cols)
+    return {"iqm": float(point[0]), "low": float(lo), "high": float(hi),
+            "mean": float(point[1]), "mean_low": float(mean_lo), "mean_high": float(mean_hi),
+            "runs": {str(t): c.shape[0] for t, c in zip(per_task, cols)}, "tasks": len(cols),
+            "per_task": {str(t): _summary(c, reps, rng, confidence)
+                         for t, c in zip(per_task, cols)}}
+
+
+def profile_tasks(per_task: Mapping[str, Sequence[float]], taus: Sequence[float],
+                  reps: int = 2000, seed: Seed = None, confidence: float = 0.95
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """One cell's run-score performance profile over its tasks (runs may differ per task): the
+    fraction of its pooled run × task scores above each tau, with a stratified-bootstrap band
+    (on a full matrix: :func:`performance_profile`'s).
+
+    Returns:
+        ``(fractions (len(taus),), interval (2, len(taus)))``.
+    """
+    cols = _columns(per_task, "per_task")
+    t = np.asarray(taus, dtype=float)
+    if t.ndim != 1 or t.size == 0 or not np.isfinite(t).all():
+        raise ValueError(f"taus must be a non-empty 1-D sequence of finite values, got {taus!r}")
+
+    def profile(*c: np.ndarray) -> np.ndarray:
+        return (np.concatenate(c, axis=-2)[..., None] > t).mean(axis=(-3, -2))
+
+    band = stratified_bootstrap_ci(tuple(cols), profile, reps, seed, confidence)
+    return profile(*cols), np.vstack(band)
+
+
+def improvement_tasks(x: Mapping[str, Sequence[float]], y: Mapping[str, Sequence[float]],
+                      reps: int = 2000, seed: Seed = None, confidence: float = 0.95) -> dict:
+    """P(X > Y) of two cells given as ``{task: runs}``, over the tasks both have (each task's
+    Mann-Whitney share, averaged), with a stratified-bootstrap interval (each cell's runs
+    resampled within each task).
+
+    Returns:
+        ``{"p", "low", "high", "tasks": [the shared tasks]}``.
+    """
+    tasks = [t for t in x if t in y]
+    if not tasks:
+        raise ValueError(f"x and y share no task (x: {list(x)}, y: {list(y)})")
+    cols = _columns({t: x[t] for t in tasks}, "x") + _columns({t: y[t] for t in tasks}, "y")
+    k = len(tasks)
+
+    def p(*c: np.ndarray) -> np.ndarray:
+        return np.mean([probability_of_improvement(c[i], c[k + i]) for i in range(k)], axis=0)
+
+    lo, hi = stratified_bootstrap_ci(tuple(cols), p, reps, seed, confidence)
+    return {"p": float(p(*cols)), "low": float(lo), "high": float(hi),
+            "tasks": [str(t) for t in tasks]}
+
+
+def tail_improvement(frames: Sequence[float], returns: Sequence[float | None],
+                     tail: float = 0.2) -> float:
+    """How much a training curve still rises over its last ``tail`` of training: the
+    least-squares line through the curve's points with frames in ``[(1 - tail) F, F]`` (F the
+    last frame; the curve linearly interpolated at ``(1 - tail) F`` is the window's first
+    point), its value at F minus its value at ``(1 - tail) F``. A linear curve gives its slope
+    times ``tail F``; a flat one 0; noise in the window averages out instead of deciding.
+
+    Args:
+        frames: the curve's training frames, increasing.
+        returns: its returns; None or NaN (no episode ended there) are left out.
+        tail: the share of training at the end, in (0, 1).
+
+    Returns:
+        The rise in return units (negative: the curve falls), NaN when fewer than two finite
+        points remain.
+    """
+    if not 0.0 < tail < 1.0:
+        raise ValueError(f"tail must lie in (0, 1), got {tail!r}")
+    x = np.asarray(frames, dtype=float)
+    y = np.asarray([np.nan if v is None else v for v in returns], dtype=float)
+    if x.shape != y.shape or x.ndim != 1:
+        raise ValueError(f"frames and returns must be 1-D of one length, got {x.shape}, {y.shape}")
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    if len(x) < 2 or x[-1] <= x[0]:
+        return float("nan")
+    start = (1.0 - tail) * x[-1]
+    later = x > start
+    wx = np.concatenate([[start], x[later]])
+    wy = np.concatenate([[np.interp(start, x, y)], y[later]])
+    if len(wx) < 2:
+        return float("nan")
+    dx = wx - wx.mean()
+    if not dx @ dx > 0:
+        return float("nan")
+    slope = dx @ (wy - wy.mean()) / (dx @ dx)  # least squares; exactly 0 on a flat window
+    return float(slope * (x[-1] - start))
 
 
 def plot_performance_profiles(path: str | Path, profiles: Mapping[str, tuple],
