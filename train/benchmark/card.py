@@ -1,7 +1,13 @@
 """Writing the card from the finished runs: ``card.md`` and ``card.json`` (:func:`_write_card`:
-the budget, the tables at the training n, the aggregate score, the scale tables, the summary),
-the per-seed means behind the learned rows, the stratified-bootstrap aggregate, the package
-versions. The figures are :mod:`train.benchmark.plots`'."""
+the budget, the tables at the training n, the aggregate score, the evaluation protocol, the
+scale tables, the summary), the per-seed means behind the learned rows, the stratified-bootstrap
+aggregate, the package versions. The figures are :mod:`train.benchmark.plots`'; the protocol's
+statistics (IQM, intervals, profiles, probability of improvement, the plateau figure) are
+:mod:`train.benchmark.protocol`'s.
+
+The cells are the configured ``algorithm/model`` labels followed by any other label the results
+carry (e.g. cells another trainer wrote into ``runs/``, or evaluation-only cells), in the order
+they first appear: a new kind of cell shows in every table without a change here."""
 
 from __future__ import annotations
 
@@ -10,6 +16,7 @@ import json
 import platform
 import sys
 import warnings
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +27,7 @@ from train.common import atomic_write_json
 from train.common_io import atomic_write_text
 from train.evaluate import PolicySpec, markdown_table, summarize
 
+from . import protocol
 from .config import (
     BOOTSTRAP,
     COLUMNS,
@@ -78,6 +86,11 @@ def _fmt(v: float) -> str:
 
 #: a law "solves" a task when it succeeds in at least this share of the evaluation episodes
 SOLVED = 0.9
+#: the plateau figure: the share of training at its end, and the rise of the mean return over
+#: it (a fraction of the best law's gap over random) from which a cell is flagged as still
+#: learning (issue 22, item 2)
+PLATEAU_TAIL = 0.2
+PLATEAU_FLAG = 0.05
 
 
 def rank_key(rec: dict) -> tuple[float, float, float]:
@@ -103,11 +116,6 @@ def _headline(card: dict, scenarios: list[str]) -> list[str]:
     if not any("success" in rec for sc in scenarios for rec in card["scenarios"][sc]["summary"]):
         return []
 
-    def pm(rec, key):
-        if key not in rec:
-            return "–"
-        return f"{_fmt(rec[key])} ± {_fmt(rec.get(key + '_ci95', 0.0))}"
-
     lines = ["## Headline: success, cost, return", "",
              "Per scenario, every policy ranked by success rate, then episode cost (robot-steps "
              "in violation of the safety constraint; never part of the return), then return; "
@@ -118,8 +126,8 @@ def _headline(card: dict, scenarios: list[str]) -> list[str]:
         lines += [f"### {sc}", "", "| rank | policy | success | cost | return |",
                   "|---:|---|---:|---:|---:|"]
         for i, rec in enumerate(recs, 1):
-            lines.append(f"| {i} | {rec['policy']} | {pm(rec, 'success')} | {pm(rec, 'cost')} | "
-                         f"{pm(rec, 'return')} |")
+            lines.append(f"| {i} | {rec['policy']} | {_pm(rec, 'success')} | {_pm(rec, 'cost')} | "
+                         f"{_pm(rec, 'return')} |")
         lines.append("")
     return lines
 
@@ -154,9 +162,22 @@ def _summary_tables(card: dict, scenarios: list[str], labels: list[str], ns: lis
     for pol in policies:
         lines.append(f"| {pol} | " + " | ".join(cell(card["scenarios"][sc]["summary"], pol)
                                               for sc in scenarios) + " |")
+    if any("success" in rec for sc in scenarios for rec in card["scenarios"][sc]["summary"]):
+        lines += ["", f"Success rate · cost (robot-steps in violation of the safety constraint "
+                  f"per episode) at n = {n0}, beside the returns above (means; the headline has "
+                  "their intervals).", "", "| success · cost | " + " | ".join(scenarios) + " |",
+                  rule]
+        for pol in policies:
+            sides = []
+            for sc in scenarios:
+                rec = next((r for r in card["scenarios"][sc]["summary"] if r["policy"] == pol),
+                           None)
+                sides.append("–" if rec is None or "success" not in rec else
+                             f"{_fmt(rec['success'])} · {_fmt(rec.get('cost', 0.0))}")
+            lines.append(f"| {pol} | " + " | ".join(sides) + " |")
     lines += ["", f"Mean episode return at n = {' / '.join(map(str, ns))} (policies trained at "
-              f"n = {n0}; the tables under Scale generalization have the intervals and the "
-              "other metrics).", "", head, rule]
+              f"n = {n0}; the tables under Scale generalization have the intervals, success, "
+              "cost and the other metrics).", "", head, rule]
     for pol in policies:
         cells = []
         for sc in scenarios:
@@ -165,6 +186,213 @@ def _summary_tables(card: dict, scenarios: list[str], labels: list[str], ns: lis
             cells.append("–" if all(v == "–" for v in vals) else " / ".join(vals))
         lines.append(f"| {pol} | " + " | ".join(cells) + " |")
     return lines + [""]
+
+
+def _is_training_curve(curve: dict | None) -> bool:
+    """Whether a run's curve is of its training episodes (SB3, JAX: stochastic actions; their
+    ``kind`` says so) rather than of BenchMARL's in-training evaluations."""
+    return str((curve or {}).get("kind", "")).startswith("training")
+
+
+def _training_curve(runs: list[dict], label: str) -> bool:
+    return any(_is_training_curve(r.get("curve")) for r in runs if r["label"] == label)
+
+
+def _task_mean(card: dict, tasks: list[str], policy: str, key: str) -> str:
+    """``key``'s mean over ``tasks`` of the policy's mean at the training n ("–": not reported)."""
+    vals = [rec[key] for t in tasks for rec in card["scenarios"][t]["summary"]
+            if rec["policy"] == policy and key in rec]
+    return _fmt(float(np.mean(vals))) if vals else "–"
+
+
+def _pm(rec: dict | None, key: str) -> str:
+    if rec is None or key not in rec:
+        return "–"
+    return f"{_fmt(rec[key])} ± {_fmt(rec.get(key + '_ci95', 0.0))}"
+
+
+def _rng(*names: str) -> np.random.Generator:
+    """The bootstrap stream of one cell (or one pair of cells), from its name: a cell's
+    intervals do not move when another cell joins the card."""
+    return np.random.default_rng([zlib.crc32(name.encode()) for name in names])
+
+
+def _seeds_cell(runs: dict[str, int]) -> str:
+    counts = sorted(set(runs.values()))
+    seeds = str(counts[0]) if len(counts) == 1 else f"{counts[0]}–{counts[-1]}"
+    return f"{seeds} × {len(runs)}"
+
+
+def plateau(per_seed: dict[str, dict[str, list[dict]]], gaps: dict[str, float]
+            ) -> dict[str, dict[str, dict]]:
+    """The plateau figure (issue 22, item 2): per cell and task, the rise of the mean return
+    over the last :data:`PLATEAU_TAIL` of training (:func:`protocol.tail_improvement` of each
+    seed's curve, as a fraction of the task's gap R_best_law - R_random, mean over the seeds),
+    flagged when it reaches :data:`PLATEAU_FLAG`.
+
+    Args:
+        per_seed: ``{task: {cell: [{"seed", "curve": {"frames", "return", ...} or None}]}}``.
+        gaps: ``{task: R_best_law - R_random}`` (tasks without a gap are left out).
+
+    Returns:
+        ``{cell: {task: {"fraction", "flag", "curve", "per_seed": [{"seed", "rise",
+        "fraction"}]}}}``; ``curve`` is ``"training"`` (training episodes) or ``"evaluation"``.
+    """
+    out: dict[str, dict[str, dict]] = {}
+    for task, cells in per_seed.items():
+        if task not in gaps:
+            continue
+        for cell, seeds in cells.items():
+            rows = []
+            for rec in seeds:
+                c = rec.get("curve")
+                if not c or not c.get("frames"):
+                    continue
+                rise = protocol.tail_improvement(c["frames"], c["return"], PLATEAU_TAIL)
+                if np.isfinite(rise):
+                    rows.append({"seed": rec["seed"], "rise": rise, "fraction": rise / gaps[task]})
+            if rows:
+                frac = float(np.mean([r["fraction"] for r in rows]))
+                kind = "training" if any(_is_training_curve(r.get("curve")) for r in seeds) \
+                    else "evaluation"
+                out.setdefault(cell, {})[task] = {"fraction": frac, "flag": frac >= PLATEAU_FLAG,
+                                                  "curve": kind, "per_seed": rows}
+    return out
+
+
+def _protocol(card: dict, per_task: dict[str, dict[str, list[float]]], gaps: dict[str, float],
+              labels: list[str], plots: Path) -> tuple[list[str], dict]:
+    """The card's evaluation protocol (issue 22): markdown lines and the ``card.json`` record.
+
+    Per cell, over that cell's own runs × tasks of the normalised score (``per_task``, as the
+    aggregate score): IQM and mean with stratified-bootstrap intervals, over tasks and per task;
+    each learned cell's probability of improvement over the best other learned cell; the
+    performance profiles and the improvements as plots; the plateau figure of every cell.
+    """
+    tasks = list(per_task)
+    cells = {c: {t: per_task[t][c] for t in tasks if per_task[t].get(c)} for c in [*labels, "zero"]}
+    cells = {c: v for c, v in cells.items() if v}
+    learned = [c for c in cells if c != "zero"]
+    if not learned:
+        return [], {}
+    stats = {c: protocol.aggregate_tasks(v, BOOTSTRAP, _rng(c)) for c, v in cells.items()}
+    # each learned cell against the best other learned cell on its tasks: the highest IQM there,
+    # among the cells that have every one of them
+    versus: dict[str, dict] = {}
+    for x in learned:
+        on = {y: protocol.iqm(np.concatenate([cells[y][t] for t in cells[x]]))
+              for y in learned if y != x and set(cells[x]) <= set(cells[y])}
+        if on:
+            y = max(on, key=on.__getitem__)
+            versus[x] = {"vs": y, **protocol.improvement_tasks(cells[x], cells[y], BOOTSTRAP,
+                                                               _rng(x, y))}
+    matrix = {x: {y: float(np.mean([protocol.probability_of_improvement(cells[x][t], cells[y][t])
+                                    for t in cells[x] if t in cells[y]]))
+                  for y in learned if y != x and set(cells[x]) & set(cells[y])}
+              for x in learned}
+    pooled = np.concatenate([cells[c][t] for c in learned for t in cells[c]])
+    taus = np.linspace(min(0.0, float(pooled.min())), max(1.0, float(pooled.max())), 101)
+    profiles = {c: protocol.profile_tasks(cells[c], taus, BOOTSTRAP, _rng(c, "profile"))
+                for c in learned}
+    f_prof = protocol.plot_performance_profiles(plots / "performance_profiles.png", profiles, taus)
+    figures = [f"![performance profiles](plots/{f_prof.name})"]
+    if versus:
+        f_poi = protocol.plot_probability_of_improvement(
+            plots / "probability_of_improvement.png",
+            {(x, v["vs"]): v for x, v in versus.items()})
+        figures.append(f"![probability of improvement](plots/{f_poi.name})")
+    per_seed = {t: card["scenarios"][t].get("per_seed", {}) for t in tasks}
+    flat = plateau(per_seed, gaps)
+
+    def iv(s: dict, lo: str = "low", hi: str = "high") -> str:
+        return f"[{_fmt(s[lo])}, {_fmt(s[hi])}]"
+
+    md = ["## Evaluation protocol", "",
+          "The protocol of Agarwal et al. (2021, rliable), as adopted for cooperative MARL by "
+          "Gorsane et al. (2022), on the normalised score of the aggregate score above (0: "
+          "random, 1: the task's reference law; capped at 1 where a run pays safety cost on a "
+          "task its law solves at zero cost), per cell over that cell's own runs × tasks "
+          "(`train.benchmark.protocol`). IQM: the mean of the middle half of the scores, robust "
+          "to one diverged or lucky seed; the mean is the aggregate score's. [low, high]: the "
+          f"stratified bootstrap 95 % interval ({BOOTSTRAP} resamples, each task's seeds drawn "
+          "within that task). Cells may have different numbers of seeds: each cell's interval is "
+          "over its own seeds (more seeds, a narrower interval); where a cell's tasks have "
+          "different numbers of seeds, its IQM pools every run × task score and its mean is the "
+          "mean of the per-task means. A cell that misses a task is aggregated over the tasks it "
+          "has and compared only on those. P(> best other): the probability that a run of the "
+          "cell scores above a run of the best other learned cell (the highest IQM on the "
+          "cell's tasks among the cells that have all of them) on a task, averaged over the "
+          "tasks (Mann-Whitney; 0.5: no difference), with its stratified-bootstrap interval. "
+          "`zero` (the swarm standing still) is resampled over its episodes, for reference. "
+          "Success and cost: their means over the cell's tasks.", "",
+          "### Over tasks", "",
+          "| cell | seeds × tasks | IQM | 95 % interval | mean | 95 % interval | "
+          "P(> best other) | 95 % interval | best other | success | cost |",
+          "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|"]
+    notes = []
+    for c, s in stats.items():
+        v = versus.get(c)
+        poi = [_fmt(v["p"]), iv(v), v["vs"]] if v else ["–", "–", "–"]
+        side = [_task_mean(card, list(cells[c]), c, key) for key in ("success", "cost")]
+        md.append(f"| {c} | {_seeds_cell(s['runs'])} | {_fmt(s['iqm'])} | {iv(s)} | "
+                  f"{_fmt(s['mean'])} | {iv(s, 'mean_low', 'mean_high')} | "
+                  + " | ".join(poi + side) + " |")
+        if len(cells[c]) < len(tasks):
+            notes.append(f"* `{c}`: on {', '.join(cells[c])} only ({len(cells[c])} of "
+                         f"{len(tasks)} tasks): its row is over those tasks.")
+        if len(set(s["runs"].values())) > 1:
+            notes.append(f"* `{c}`: seeds per task " + ", ".join(
+                f"{t} {k}" for t, k in s["runs"].items()) + ".")
+    md += ["", *notes, *([""] if notes else []), *figures, ""]
+    for t in tasks:
+        recs = {rec["policy"]: rec for rec in card["scenarios"][t]["summary"]}
+        md += [f"### Per task: {t}", "",
+               "| cell | seeds | IQM | 95 % interval | mean | 95 % interval | success | cost | "
+               "return |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for c, s in stats.items():
+            if t not in s["per_task"]:
+                continue
+            p = s["per_task"][t]
+            runs = f"{p['runs']} episodes" if c == "zero" else str(p["runs"])
+            md.append(f"| {c} | {runs} | {_fmt(p['iqm'])} | {iv(p)} | {_fmt(p['mean'])} | "
+                      f"{iv(p, 'mean_low', 'mean_high')} | {_pm(recs.get(c), 'success')} | "
+                      f"{_pm(recs.get(c), 'cost')} | {_pm(recs.get(c), 'return')} |")
+        md.append("")
+    md += [f"### Plateau: the last {100 * PLATEAU_TAIL:.0f} % of training", "",
+           f"Per cell and task, how much the return still rose over the last {100 * PLATEAU_TAIL:.0f} % "
+           "of training: the least-squares line through each seed's curve there "
+           "(`protocol.tail_improvement`), its rise as a fraction of the task's gap between "
+           "the reference law and random, mean over the cell's seeds; negative: the curve fell. "
+           f"**Bold**: {100 * PLATEAU_FLAG:.0f} % or more, still learning when the budget ended. "
+           "Curves: BenchMARL's in-training evaluations (deterministic actions), or the "
+           "training episodes (stochastic actions) where the column says *training*. There is "
+           "no success or cost per curve point: the tables above have them at the end of "
+           "training.", "",
+           "| cell | curve | " + " | ".join(tasks) + " |", "|---|---|" + "---:|" * len(tasks)]
+    for c in learned:
+        if c not in flat:
+            continue
+        kinds = sorted({f["curve"] for f in flat[c].values()})
+        cells_md = []
+        for t in tasks:
+            f = flat[c].get(t)
+            text = "–" if f is None else f"{round(100 * f['fraction'], 1) + 0.0:+.1f} %"
+            cells_md.append(f"**{text}**" if f is not None and f["flag"] else text)
+        md.append(f"| {c} | {', '.join('*training*' if k == 'training' else k for k in kinds)} | "
+                  + " | ".join(cells_md) + " |")
+    flagged = [f"{c} on {t}" for c in flat for t, f in flat[c].items() if f["flag"]]
+    md += ["", f"Still learning (≥ {100 * PLATEAU_FLAG:.0f} %): " + (", ".join(flagged) if flagged
+                                                           else "none") + ".", ""]
+    record = {"definition": "per cell over its runs x tasks of the normalised score: IQM (pooled "
+                            "scores) and mean (of the per-task means) with stratified-bootstrap "
+                            f"95 % intervals ({BOOTSTRAP} resamples); P(X > Y) over shared tasks",
+              "tasks": tasks, "cells": stats, "versus_best_other": versus,
+              "improvement_matrix": matrix,
+              "profiles": {"taus": taus.tolist(),
+                           **{c: {"fraction": f.tolist(), "low": b[0].tolist(),
+                                  "high": b[1].tolist()} for c, (f, b) in profiles.items()}},
+              "plateau": {"tail": PLATEAU_TAIL, "flag": PLATEAU_FLAG, "cells": flat}}
+    return md, record
 
 
 def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, dict],
@@ -177,6 +405,9 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
     results = [r for r in results if "failed" not in r]
     labels = [f"{a}/{m}" for a in _list(args.algorithms) for m in _list(args.models)
               if not (a == "sb3_ppo" and m != "mlp")]
+    for r in results:  # cells beyond the configured ones (module docstring)
+        if r["label"] not in labels:
+            labels.append(r["label"])
     plots = out / "plots"
     card: dict[str, Any] = {"config": dataclasses.asdict(args), "scenarios": {}, "runs": [],
                             "invocation": invocation}
@@ -207,16 +438,17 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
         rs = [r for r in results if r["label"] == label]
         if not rs:
             continue
-        tr = np.array([r["train_s"] for r in rs])
-        fr = np.array([r["frames"] for r in rs])
-        ev = np.array([r["eval_s"] for r in rs])
+        tr = np.array([r.get("train_s", 0.0) for r in rs])
+        fr = np.array([r.get("frames", 0) for r in rs])
+        ev = np.array([r.get("eval_s", 0.0) for r in rs])
         budget[label] = {"runs": len(rs), "frames": float(fr.mean()), "train_s": float(tr.mean()),
                          "fps": float(fr.sum() / max(tr.sum(), 1e-9)), "eval_s": float(ev.mean())}
         b = budget[label]
         md.append(f"| {label} | {b['runs']} | {b['frames']:.0f} | {b['train_s']:.1f} | "
                   f"{b['fps']:.0f} | {b['eval_s']:.1f} |")
-    total_train = sum(r["train_s"] for r in results)
-    total_eval = sum(r["eval_s"] for r in results) + sum(a["eval_s"] for a in analytic.values())
+    total_train = sum(r.get("train_s", 0.0) for r in results)
+    total_eval = sum(r.get("eval_s", 0.0) for r in results) + \
+        sum(a["eval_s"] for a in analytic.values())
     md += ["", f"Total: training {total_train / 60:.1f} min, evaluation {total_eval / 60:.1f} min "
            f"(learned and analytic) over {len(results)} runs; this invocation took "
            f"{invocation['wall_s'] / 60:.1f} min with {invocation['workers']} worker "
@@ -239,15 +471,18 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
     # per scenario at the training n -------------------------------------------------------
     md += [f"## Results at n = {n0}", ""]
     per_task: dict[str, dict[str, list[float]]] = {}
+    gaps: dict[str, float] = {}  # R_best_law - R_random per normalised task
     for sc in scenarios:
         an = analytic[sc]
         rows = []
         for ev in an["policies"].values():
             rows += ev["episodes"][str(n0)]
         rs = [r for r in results if r["scenario"] == sc]
+        seed_rows: list[tuple[dict, dict]] = []  # (run, its per-seed means), learned cells
         for label in labels:
             for r in sorted((r for r in rs if r["label"] == label), key=lambda r: r["seed"]):
-                rows.append(_seed_mean(label, r["seed"], r["episodes"][str(n0)]))
+                seed_rows.append((r, _seed_mean(label, r["seed"], r["episodes"][str(n0)])))
+                rows.append(seed_rows[-1][1])
         summary = summarize(rows)
         table = markdown_table(summary, metrics=_columns(summary, COLUMNS))
         ref = {rec["policy"]: rec["return"] for rec in summary if rec["policy"] not in labels}
@@ -261,15 +496,27 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
         # normalised scores per run (and per episode of the stand-still reference)
         scores: dict[str, list[float]] = {}
         denom = (ref[best] - ref["random"]) if best else 0.0
-        if best and abs(denom) > 1e-9:
+        normalised = best is not None and abs(denom) > 1e-9
+        norm = {id(rec): safe_score((rec["return"] - ref["random"]) / denom, rec.get("cost"),
+                                    laws[best])
+                for rec in rows if normalised and (rec["policy"] in labels or
+                                                   rec["policy"] == "zero")}
+        if normalised:
             for rec in rows:
-                if rec["policy"] in labels or rec["policy"] == "zero":
-                    scores.setdefault(rec["policy"], []).append(safe_score(
-                        (rec["return"] - ref["random"]) / denom, rec.get("cost"), laws[best]))
+                if id(rec) in norm:
+                    scores.setdefault(rec["policy"], []).append(norm[id(rec)])
             per_task[sc] = scores
+            gaps[sc] = denom
+        # card.json: every learned run's success, cost, return, score and curve on this task
+        per_seed: dict[str, list[dict]] = {}
+        for r, rec in seed_rows:
+            per_seed.setdefault(r["label"], []).append(
+                {"seed": r["seed"], **{k: rec[k] for k in ("success", "cost", "return") if k in rec},
+                 "normalised_return": norm.get(id(rec)), "curve": r.get("curve")})
         # curves, trajectories
-        curves = {lab + (" (training returns)" if lab.startswith("sb3_") else ""):
-                  [(r["curve"]["frames"], r["curve"]["return"]) for r in rs if r["label"] == lab]
+        curves = {lab + (" (training returns)" if _training_curve(rs, lab) else ""):
+                  [(r["curve"]["frames"], r["curve"]["return"]) for r in rs
+                   if r["label"] == lab and r.get("curve")]
                   for lab in labels}
         curves = {k: v for k, v in curves.items() if v}
         f_curves = card_plots.curves(plots / f"{sc}_curves.png", sc, curves, ref)
@@ -279,7 +526,7 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
                f"![{sc} curves](plots/{f_curves.name})", "",
                f"![{sc} trajectories](plots/{f_traj.name})", ""]
         card["scenarios"][sc] = {"summary": summary, "laws": an["laws"], "best_law": best,
-                                 "normalised_return": scores,
+                                 "normalised_return": scores, "per_seed": per_seed,
                                  "starts": {name: ev["starts"] for name, ev in
                                             an["policies"].items()}}
 
@@ -295,18 +542,26 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
            "(over training seeds; for `zero`, the swarm standing still, over its episodes)."
            + (" A run that pays safety cost on a task its best law solves at zero cost scores "
               "at most 1 there." if any("success" in r for r in card["scenarios"].get(
-                  scenarios[0], {}).get("summary", [])) else ""),
-           "", "| algorithm/model | score | 95 % interval | " +
-           " | ".join(per_task) + " |", "|---|---:|---:|" + "---:|" * len(per_task)]
+                  scenarios[0], {}).get("summary", [])) else "")
+           + " Success and cost: their means over the same tasks (success: the share of "
+             "episodes that succeed; cost: robot-steps in violation per episode).",
+           "", "| algorithm/model | score | 95 % interval | success | cost | " +
+           " | ".join(per_task) + " |", "|---|---:|---:|---:|---:|" + "---:|" * len(per_task)]
     for label, s in agg.items():
         cells = [_fmt(float(np.mean(per_task[t][label]))) if per_task[t].get(label) else "–"
                  for t in per_task]
+        side = [_task_mean(card, [t for t in per_task if per_task[t].get(label)], label, key)
+                for key in ("success", "cost")]
         md.append(f"| {label} | {_fmt(s['mean'])} | [{_fmt(s['low'])}, {_fmt(s['high'])}] | "
-                  + " | ".join(cells) + " |")
+                  + " | ".join(side + cells) + " |")
     if agg:
         f_agg = card_plots.aggregate(plots / "aggregate_score.png", agg)
         md += ["", f"![aggregate score](plots/{f_agg.name})"]
     md.append("")
+
+    # the evaluation protocol (issue 22) ----------------------------------------------------------
+    proto_md, card["protocol"] = _protocol(card, per_task, gaps, labels, plots)
+    md += proto_md
 
     # scale generalization ------------------------------------------------------------------
     ns = _scale_ns(args)
@@ -325,7 +580,7 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
                         key=lambda r: (labels.index(r["label"]), r["seed"])):
             for n, eps in r["episodes"].items():
                 rows.append(_seed_mean(r["label"], r["seed"], eps, int(n)))
-            for n, why in r["not_applicable"].items():
+            for n, why in r.get("not_applicable", {}).items():
                 na.setdefault(r["label"], {})[n] = why
             for n, why in r.get("eval_failed", {}).items():
                 na.setdefault(r["label"], {})[n] = f"seed {r['seed']} failed: {why}"
@@ -366,7 +621,7 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
     for r in results:
         card["runs"].append({k: r[k] for k in ("scenario", "algorithm", "model", "seed", "label",
                                                "frames", "train_s", "eval_s", "episodes",
-                                               "starts", "not_applicable", "curve")})
+                                               "starts", "not_applicable", "curve") if k in r})
     card["failed_runs"] = failed
     card["pending_runs"] = list(invocation.get("pending", []))
     card["analytic"] = analytic
@@ -392,9 +647,11 @@ def _trajectory_plot(scenario: str, args: Args, out: Path, results: list[dict],
     first = min(_seeds(args.seeds))
     for label in labels:
         for r in results:
-            if r["label"] == label and r["seed"] == first:
-                name = f"{r['scenario']}__{r['algorithm']}_{r['model']}__{r['seed']}"
-                with np.load(out / "runs" / name / "trajectory.npz") as z:
+            # an evaluation-only row (no run folder of its own) has no trajectory file
+            name = f"{r['scenario']}__{r.get('algorithm')}_{r.get('model')}__{r['seed']}"
+            path = out / "runs" / name / "trajectory.npz"
+            if r["label"] == label and r["seed"] == first and path.exists():
+                with np.load(path) as z:
                     trajs[f"{label} (seed {first})"] = z["positions"]
     return card_plots.trajectories(plots / f"{scenario}_trajectories.png", env.scenario, state,
                                    trajs)

@@ -9,6 +9,10 @@ by :mod:`train.benchmark.card`.
 * :func:`trajectories`: every policy's trajectories from the same seeded start of one task.
 * :func:`scale`: evaluation return against the number of robots n (policies trained at one n).
 
+The evaluation protocol's two figures (``performance_profiles.png``,
+``probability_of_improvement.png``) are :mod:`train.benchmark.protocol`'s, drawn with the
+helpers here.
+
 matplotlib is imported inside each function (:func:`swarm_marl.render.require_matplotlib`).
 """
 
