@@ -180,16 +180,17 @@ def card_headline() -> str:
 
 
 def card_summary() -> str:
-    """The card's two summary tables (returns at n = 10, and at n = 10 / 30 / 100), captioned."""
+    """The card's summary tables (returns at n = 10, at n = 10 / 30 / 100, success and cost),
+    each with its caption: every table under ``## Summary``."""
     blocks = rst.paragraphs(_card_section("## Summary"))
     out = []
     for k, block in enumerate(blocks):
-        if block.startswith("| policy |"):
+        if block.startswith("|"):
             if k and not blocks[k - 1].startswith("|"):
                 out.append(blocks[k - 1])
             out.append(block)
-    if len([b for b in out if b.startswith("|")]) != 2:
-        raise ValueError("results/card/card.md: expected two tables under '## Summary'")
+    if len([b for b in out if b.startswith("|")]) < 2:
+        raise ValueError("results/card/card.md: expected at least two tables under '## Summary'")
     return "\n\n".join(out)
 
 
