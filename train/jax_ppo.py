@@ -62,7 +62,8 @@ import numpy as np
 
 from train.common_io import atomic_write, atomic_write_text
 
-__all__ = ["ALGORITHMS", "Args", "EXIT_HANG", "Watchdog", "main", "make_train", "run_name"]
+__all__ = ["ALGORITHMS", "Args", "EXIT_HANG", "Watchdog", "main", "make_train", "run_name",
+           "train_fingerprint"]
 
 ALGORITHMS = ("ippo", "mappo")
 MODEL = "mlp"
@@ -586,6 +587,12 @@ def _fingerprint(args: Args, kw: dict, seed: int) -> dict:
     fp = {k: getattr(args, k) for k in TRAIN_KEYS}
     fp.update(task_kwargs=kw, seed=seed, model=MODEL)
     return fp
+
+
+def train_fingerprint(args: Args, seed: int) -> dict:
+    """The ``train_fp`` a finished run of ``seed`` records (a rerun with an equal one skips it);
+    train.benchmark computes it to know which of its JAX runs are trained."""
+    return _fingerprint(args, task_kwargs(args), seed)
 
 
 def _ckpt_path(args: Args, seeds: list[int], kw: dict) -> Path:
