@@ -1,15 +1,18 @@
-"""The benchmark card: BenchMARL's MAPPO, IPPO and MASAC, each with an MLP and a GNN policy, and
-SB3 PPO, on every scenario, evaluated on the same seeded episodes as the thesis' analytic laws.
+"""The benchmark card: BenchMARL's MAPPO, IPPO and MASAC, each with an MLP and a GNN policy, SB3
+PPO, and JAX IPPO and MAPPO (MLP), on every scenario, evaluated on the same seeded episodes as the
+thesis' analytic laws; on ``rendezvous`` every learned cell also without its messages.
 
-    python -m train.benchmark                          # the whole card (results/card: 158 min, 2 cores)
-    python -m train.benchmark --quick --out /tmp/card  # every cell on a tiny budget (~1-2 min)
+    python -m train.benchmark                          # the whole card into results/card
+    python -m train.benchmark --quick --out /tmp/card  # the BenchMARL and SB3 cells, tiny budget (~1-2 min)
+    python -m train.benchmark --quick --jax-seeds 1    # ... and the JAX cells (their compilation: +3-4 min)
     python -m train.benchmark --scenarios aggregation,obstacles --algorithms mappo,masac \\
         --models gnn --seeds 5 --frames 300000
     python -m train.benchmark --help                   # every option, with its default
 
 Cells
 -----
-One run per scenario × algorithm × model × training seed (seeds ``0 .. S-1``):
+One run per scenario × algorithm × model × training seed (``--seeds``, default 3: seeds
+``0 .. 2``; the JAX cells ``--jax-seeds``, default 10), labelled ``<algorithm>/<model>``:
 
 * ``mappo``, ``ippo``, ``masac`` (BenchMARL, through
   :class:`swarm_marl.envs.benchmarl_tasks.SwarmTask` on the native TorchRL env), each with two
@@ -20,6 +23,22 @@ One run per scenario × algorithm × model × training seed (seeds ``0 .. S-1``)
   IPPO). Parameters are shared by all robots, so one policy serves any n.
 * ``sb3_ppo`` (model ``mlp`` only): the existing :mod:`train.ppo` route (Stable-Baselines3, one
   policy for every robot), the continuity row with the project's earlier results.
+* ``jax_ippo``, ``jax_mappo`` (model ``mlp`` only): :mod:`train.jax_ppo` (docs/jax.md), PPO in
+  JAX with a local or a centralised critic. Every seed of a cell trains in one vectorized
+  program, so the card's job is one per scenario × algorithm, over all of ``--jax-seeds``: the
+  trainer runs as its own process (:mod:`~train.benchmark.jax_runner`, one host device and one
+  XLA thread: one worker per core), on the card's env and budget (:func:`config.jax_argv`:
+  ``n_agents``, ``max_cycles``, ``max_neighbors``, :data:`SCENARIO_PARAMS`, ``--frames ·
+  n_agents`` agent-steps rounded up to whole updates, the ``--mlp-cells`` networks), with its
+  own PPO settings otherwise (lr 1e-3, 4 epochs of 64 minibatches per 16 × 128-step update;
+  ``--jax-args`` passes others). Its saved actor acts through ``train.evaluate``'s
+  ``jax:PATH`` (the clipped mean action) on the same episodes as every other row.
+* ``<cell>+nocomm`` on ``rendezvous`` (``--comm-ablation``, default on): every learned run's
+  weights evaluated again, at the training n, with the message block of each action it sends
+  zeroed (:class:`~train.benchmark.evaluation.NoComm`: the receivers' message slots then hold
+  0, the links and the motion stay), no training; :func:`comm_effect` says per cell whether the
+  messages beat none (a paired interval over seeds) and how far both are from
+  ``consensus_rendezvous``.
 
 Every run of a scenario sees the same environment: the scenario's latest version
 (``--scenario-version`` only rewrites an earlier version's card from its finished runs: the
@@ -69,6 +88,12 @@ kept except where a 2-core CPU budget or learning at all needs otherwise (all ar
   (every frame of the run; on rendezvous, 396 observation floats per robot, about 4 GB at the
   default budget);
 * one torch thread per run.
+
+Gradient steps per frame are stated for every cell (:func:`update_budget`, in each run's
+``update_budget``; default Args): MAPPO/IPPO 0.025 (10 passes × 5 minibatches of 400 frames
+per 2000-frame batch), MASAC 0.035 (70 steps of 256 frames per 2000), SB3 PPO 0.39 (10 passes
+× 80 minibatches of 256 agent-steps per rollout of 16 × 128 frames), JAX 0.125 (4 × 64
+minibatches of 32 frames per 16 × 128 frames).
 
 Runs train in ``--jobs`` worker processes (default: one per CPU core), each with
 ``--torch-threads`` threads (default 1). The default ``--frames 130000`` card took 158 min of
@@ -148,7 +173,9 @@ Outputs (under ``--out``, default ``results/card``)
   episodes.
 
 Resuming: each finished run writes its ``result.json`` atomically, last; a rerun skips every run
-whose result was written with the same settings (an interrupted run starts again). When only the
+whose result was written with the same settings (an interrupted run starts again; a JAX cell
+resumes from train.jax_ppo's checkpoint, ``runs/.jax_ppo/``, which also holds its log, and a
+JAX run's training fingerprint is the trainer's own, so either program skips it). When only the
 evaluation settings changed, the saved weights are evaluated again without training. A run whose
 training raises (e.g. NaN actions) is recorded as failed, listed in ``card.md`` and skipped on a
 rerun (delete its folder to try again); the card goes on. Every file is written atomically
@@ -157,17 +184,21 @@ training the others (listed in ``card.md`` as pending): a long card can be read 
 e.g. from another process on the same ``--out``.
 
 ``--quick`` replaces every option left at its default by a tiny value (:data:`QUICK`: 2 seeds,
-4 robots, 10-step episodes, 2 iterations of 100 frames, 2 evaluation episodes, scale n = 4, 8):
-every cell runs end to end in well under a minute here, numbers meaningless. Progress bar (one
+4 robots, 10-step episodes, 2 iterations of 100 frames, 2 evaluation episodes, scale n = 4, 8;
+no JAX seeds, whose programs' start and compilation, 30-60 s per cell, would outlast every
+other cell together: ``--jax-seeds 1`` adds them, with tiny updates): every cell runs end to
+end in well under a minute here, numbers meaningless. Progress bar (one
 over all runs): shown when stderr is a terminal; ``--progress`` forces it, ``--quiet`` hides it
 and the per-run lines.
 
 Code
 ----
 One module per role: :mod:`~train.benchmark.config` (:class:`Args`, the constants, the runs
-to do), :mod:`~train.benchmark.benchmarl_runner` (BenchMARL experiments, training,
-:class:`BenchmarlPolicy`), :mod:`~train.benchmark.sb3_runner` (the SB3 PPO run),
-:mod:`~train.benchmark.evaluation` (the seeded episodes, the laws, scale generalization),
+to do, the JAX command line, the update budget), :mod:`~train.benchmark.benchmarl_runner`
+(BenchMARL experiments, training, :class:`BenchmarlPolicy`), :mod:`~train.benchmark.sb3_runner`
+(the SB3 PPO run), :mod:`~train.benchmark.jax_runner` (the train.jax_ppo program),
+:mod:`~train.benchmark.evaluation` (the seeded episodes, the laws, scale generalization, the
+no-communication ablation),
 :mod:`~train.benchmark.card` (``card.md`` and ``card.json``), :mod:`~train.benchmark.plots`
 (the figures). This module holds the pipeline: one resumable run (``_run``), the worker
 processes and :func:`main`; ``python -m train.benchmark`` runs :func:`main`.
@@ -200,9 +231,13 @@ from .benchmarl_runner import (  # noqa: F401
 from .card import _fmt, _write_card  # noqa: F401
 from .config import (  # noqa: F401
     ALGORITHMS,
+    BENCHMARL_ALGORITHMS,
     COLUMNS,
     EVAL_SEED0,
+    JAX_ALGORITHMS,
+    MLP_ONLY,
     MODELS,
+    NOCOMM,
     QUICK,
     REFERENCES,
     SCALE_COLUMNS,
@@ -221,13 +256,30 @@ from .config import (  # noqa: F401
     _set_threads,
     _show_progress,
     _train_kwargs,
+    cell_labels,
+    comm_ablation,
     env_name,
+    jax_argv,
     scenario_version,
+    update_budget,
 )
-from .evaluation import _analytic, _evaluate_all, _rollout, _save_npz, scale_reason
+from .evaluation import (  # noqa: F401
+    NoComm,
+    _analytic,
+    _evaluate_all,
+    _evaluate_nocomm,
+    _rollout,
+    _save_npz,
+    comm_effect,
+    comm_effect_lines,
+    nocomm_results,
+    scale_reason,
+)
+from .jax_runner import _jax_policy, _train_jax
 from .sb3_runner import _sb3_policy, _train_sb3
 
-__all__ = ["Args", "BenchmarlPolicy", "QUICK", "main", "scale_reason"]
+__all__ = ["Args", "BenchmarlPolicy", "NoComm", "QUICK", "comm_effect", "main",
+           "nocomm_results", "scale_reason", "update_budget"]
 
 
 def _run(job: dict, args: Args, out: Path, work: bool = True) -> tuple[dict | None, str]:
@@ -249,7 +301,8 @@ def _run(job: dict, args: Args, out: Path, work: bool = True) -> tuple[dict | No
     if not work:
         return None, "todo"
     facts = {**{k: job[k] for k in ("scenario", "algorithm", "model", "seed", "label")},
-             "train_fp": train_fp, "eval_fp": eval_fp, "task_kwargs": job["task_kwargs"]}
+             "train_fp": train_fp, "eval_fp": eval_fp, "task_kwargs": job["task_kwargs"],
+             "update_budget": update_budget(args, job["algorithm"])}
     sb3 = job["algorithm"] == "sb3_ppo"
     weights = run_dir / ("model.zip" if sb3 else "policy.pt")
     if old is not None and old.get("train_fp") == train_fp and weights.exists():
@@ -284,23 +337,113 @@ def _run(job: dict, args: Args, out: Path, work: bool = True) -> tuple[dict | No
             atomic_write_json(failed, path)
             return failed, "failed"
         done = "trained"
+    return _evaluate_run(job, args, policy, run_dir, result, {**facts, "weights": weights.name}), done
+
+
+def _evaluate_run(job: dict, args: Args, policy, run_dir: Path, result: dict, facts: dict
+                  ) -> dict:
+    """Evaluate one trained run (every n of the card, the no-communication ablation where it
+    applies, the trajectory of episode 1000) and write its ``result.json``, last."""
     t0 = time.time()
     ev = _evaluate_all(job["scenario"], policy, job["task_kwargs"], args, learned=True)
+    result.pop("nocomm", None)
+    if comm_ablation(args, job["scenario"]):
+        t1 = time.time()
+        result["nocomm"] = _evaluate_nocomm(job["scenario"], policy, job["task_kwargs"], args)
+        result["nocomm_eval_s"] = time.time() - t1
     traj = _rollout(env_name(args, job["scenario"]), policy, EVAL_SEED0, job["task_kwargs"])
     _save_npz(run_dir / "trajectory.npz", positions=traj, seed=np.array(EVAL_SEED0))
     result.update(ev)
-    result.update(facts, eval_s=time.time() - t0, weights=weights.name,
-                  written=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
-    atomic_write_json(result, path)  # last: its presence marks the run finished
-    return result, done
+    result.update(facts, eval_s=time.time() - t0, written=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+    atomic_write_json(result, run_dir / "result.json")  # last: its presence marks it finished
+    return result
 
 
-def _task(kind: str, item: Any, args: Args, out: Path, work: bool = True
-          ) -> tuple[dict | None, str]:
-    """One unit of the card's work: ``("analytic", scenario)`` or ``("run", job)`` (``work``:
-    as :func:`_run`'s)."""
+def _run_jax(job: dict, args: Args, out: Path, work: bool = True
+             ) -> list[tuple[dict | None, str]]:
+    """:func:`_run` for a JAX cell: every seed of ``job["seeds"]`` trained in one train.jax_ppo
+    program (:func:`~train.benchmark.jax_runner._train_jax`; only the seeds not finished with
+    the current settings: the trainer skips the others, and resumes an interrupted program from
+    its checkpoint), then each seed evaluated; one ``(result, done)`` per seed, as
+    :func:`_run` gives. With ``work=False``: ``[(None, "todo")]`` when any seed needs work.
+
+    A seed's training fingerprint is train.jax_ppo's; the card also records the scenario
+    version it evaluated the run on, and trains again a run of another version."""
+    sc, version = job["scenario"], scenario_version(args, job["scenario"])
+    seeds = []
+    for seed, name in zip(job["seeds"], job["names"]):
+        run = {**job, "seed": seed, "name": name}
+        train_fp, eval_fp = _fingerprints(args, run)
+        path = out / "runs" / name / "result.json"
+        old = json.loads(path.read_text()) if path.exists() else None
+        trained = old is not None and old.get("train_fp") == train_fp and \
+            old.get("scenario_version", version) == version and \
+            ("failed" in old or (path.parent / "params.npz").exists())
+        finished = trained and (old.get("eval_fp") == eval_fp or "failed" in old)
+        seeds.append({"run": run, "path": path, "old": old, "trained": trained,
+                      "finished": finished, "train_fp": train_fp, "eval_fp": eval_fp})
+    decided = [(s["old"], "skipped") if s["finished"] else
+               (None, "pending") if not args.train and not s["trained"] else None
+               for s in seeds]
+    if all(d is not None for d in decided):
+        return decided
+    if not work:
+        return [(None, "todo")]
+    untrained = [s for s, d in zip(seeds, decided) if d is None and not s["trained"]]
+    failed = None
+    t0 = time.time()
+    if untrained:
+        if version != get_scenario(sc).version:
+            raise ValueError(f"{job['name']} needs training, but --scenario-version "
+                             f"{args.scenario_version} is not {sc!r}'s latest: the card trains "
+                             "on the latest versions only")
+        for s in untrained:  # a run of another scenario version: the trainer must redo it
+            if s["old"] is not None and s["old"].get("scenario_version", version) != version:
+                s["path"].unlink()
+        try:
+            _train_jax(job, args, out)
+        except Exception as exc:  # noqa: BLE001 - one failed program must not end the card
+            failed = f"{type(exc).__name__}: {exc}"[:400]
+    # the trainer's process: start, compilation and every seed's training
+    program_s = time.time() - t0
+    outcomes = []
+    for s, d in zip(seeds, decided):
+        if d is not None:
+            outcomes.append(d)
+            continue
+        run, run_dir = s["run"], s["path"].parent
+        facts = {**{k: run[k] for k in ("scenario", "algorithm", "model", "seed", "label")},
+                 "train_fp": s["train_fp"], "eval_fp": s["eval_fp"], "scenario_version": version,
+                 "task_kwargs": run["task_kwargs"],
+                 "update_budget": update_budget(args, run["algorithm"])}
+        if failed is not None and not s["trained"]:
+            result = {**facts, "failed": failed, "train_s": program_s / len(untrained),
+                      "eval_s": 0.0}
+            atomic_write_json(result, s["path"])
+            outcomes.append((result, "failed"))
+            continue
+        result = json.loads(s["path"].read_text())  # the trainer's: settings, curve, losses
+        if result.get("train_fp") != s["train_fp"] or result["task_kwargs"] != run["task_kwargs"]:
+            raise RuntimeError(f"{run_dir}: train.jax_ppo trained another env or settings than "
+                               f"the card's ({result.get('task_kwargs')} vs {run['task_kwargs']})")
+        for stale in ("episodes", "starts", "start_positions", "env_kwargs", "not_applicable",
+                      "eval_failed", "nocomm", "eval_fp"):
+            result.pop(stale, None)
+        if not s["trained"]:
+            result["program_wall_s"] = program_s
+        policy = _jax_policy(run, run_dir)
+        result = _evaluate_run(run, args, policy, run_dir, result, facts)
+        outcomes.append((result, "evaluated" if s["trained"] else "trained"))
+    return outcomes
+
+
+def _task(kind: str, item: Any, args: Args, out: Path, work: bool = True) -> Any:
+    """One unit of the card's work: ``("analytic", scenario)``, ``("run", job)`` or ``("jax",
+    job)`` (a list of ``(result, done)``, one per seed) (``work``: as :func:`_run`'s)."""
     if kind == "analytic":
         return _analytic(item, args, out, work)
+    if kind == "jax":
+        return _run_jax(item, args, out, work)
     return _run(item, args, out, work)
 
 
@@ -329,38 +472,47 @@ def main(argv: list[str] | None = None) -> dict:
     by_name: dict[str, dict] = {}
     pending: list[str] = []
 
-    def record(kind: str, item: Any, result: dict | None, done: str) -> None:
-        if bar is not None:
-            bar.update()
-        if kind == "analytic":
-            analytic[item] = result
-            return
+    def record_run(name: str, result: dict | None, done: str) -> None:
         counts[done] += 1
         if done == "pending":
-            pending.append(item["name"])
+            pending.append(name)
             return
-        by_name[item["name"]] = result
-        line = (f"{item['name']}: {done} ({result['train_s']:.0f} s training, "
+        if "failed" not in result:  # what the run's update budget is (a function of Args)
+            result["update_budget"] = update_budget(args, result["algorithm"])
+        by_name[name] = result
+        line = (f"{name}: {done} ({result['train_s']:.0f} s training, "
                 f"{result['eval_s']:.0f} s evaluation)")
         if done == "failed":
             line += f": {result['failed']}"
         if not args.quiet and (bar is None or done == "failed"):
             (bar.write if bar is not None else lambda t: print(t, file=sys.stderr))(line)
 
+    def record(kind: str, item: Any, outcome: Any) -> None:
+        if bar is not None:
+            bar.update()
+        if kind == "analytic":
+            analytic[item] = outcome[0]
+        elif kind == "jax":  # one outcome per seed
+            for name, (result, done) in zip(item["names"], outcome):
+                record_run(name, result, done)
+        else:
+            record_run(item["name"], *outcome)
+
     # what is finished (or, with --no-train, pending) is read here; the rest is the work
     todo: list[tuple[str, Any]] = []
-    for kind, item in [("analytic", sc) for sc in scenarios] + [("run", j) for j in jobs]:
-        result, done = _task(kind, item, args, out, work=False)
-        if done == "todo":
+    for kind, item in [("analytic", sc) for sc in scenarios] + \
+            [("jax" if "seeds" in j else "run", j) for j in jobs]:
+        outcome = _task(kind, item, args, out, work=False)
+        if (outcome[0][1] if kind == "jax" else outcome[1]) == "todo":
             todo.append((kind, item))
         else:
-            record(kind, item, result, done)
+            record(kind, item, outcome)
     workers = _n_workers(args, len(todo))
     if workers == 1:
         for kind, item in todo:
             if bar is not None:
                 bar.set_postfix_str(item if kind == "analytic" else item["name"])
-            record(kind, item, *_task(kind, item, args, out))
+            record(kind, item, _task(kind, item, args, out))
     else:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -374,13 +526,14 @@ def main(argv: list[str] | None = None) -> dict:
             futures = {pool.submit(_task, kind, item, args, out): (kind, item)
                        for kind, item in todo}
             for fut in as_completed(futures):
-                record(*futures[fut], *fut.result())
+                record(*futures[fut], fut.result())
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
     if bar is not None:
         bar.close()
-    results = [by_name[j["name"]] for j in jobs if j["name"] in by_name]
-    _merge_marl_eval(out, [j["name"] for j in jobs])
+    names = [name for j in jobs for name in j.get("names", [j["name"]])]
+    results = [by_name[name] for name in names if name in by_name]
+    _merge_marl_eval(out, names)
     invocation = {**counts, "wall_s": time.time() - t0, "pending": pending, "workers": workers}
     card = _write_card(args, out, results, analytic, invocation, argv)
     invocation["wall_s"] = time.time() - t0

@@ -7,21 +7,34 @@ and evaluated with), and the process settings (workers, torch threads, progress 
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
+import shlex
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import swarm_marl
 from swarm_marl.scenarios import get_scenario, scenario_versions
 from train.evaluate import REFERENCE_POLICIES
 
-ALGORITHMS = ("mappo", "ippo", "masac", "sb3_ppo")
+#: BenchMARL's algorithms (one run per seed, MLP and GNN policies)
+BENCHMARL_ALGORITHMS = ("mappo", "ippo", "masac")
+#: train.jax_ppo's algorithms (one job per scenario trains every seed of the cell in one
+#: vectorized program; MLP policies only)
+JAX_ALGORITHMS = ("jax_ippo", "jax_mappo")
+ALGORITHMS = (*BENCHMARL_ALGORITHMS, "sb3_ppo", *JAX_ALGORITHMS)
+#: algorithms that have the ``mlp`` model only
+MLP_ONLY = ("sb3_ppo", *JAX_ALGORITHMS)
 MODELS = ("mlp", "gnn")
 SCENARIOS = ("aggregation", "obstacles", "path_following", "rendezvous")
 #: the reference policies evaluated beside the laws (train.evaluate's): ``random`` (uniform
 #: actions; 0 of the aggregate score) and ``zero`` (the swarm stands still where it starts)
 REFERENCES = REFERENCE_POLICIES
+#: the suffix of the no-communication ablation's rows (``mappo/mlp+nocomm``): the same trained
+#: weights evaluated with every message they send zeroed (see train.benchmark.evaluation.NoComm)
+NOCOMM = "+nocomm"
 #: first evaluation seed (train.compare's convention); episode i of every policy uses 1000 + i
 EVAL_SEED0 = 1000
 #: table columns, in order (those a scenario does not report are dropped)
@@ -44,19 +57,28 @@ SCENARIO_PARAMS: dict[str, dict[str, Any]] = {
 
 @dataclass
 class Args:
-    """The benchmark card: BenchMARL MAPPO/IPPO/MASAC × MLP/GNN and SB3 PPO on every scenario,
-    against the analytic laws (see the module docstring of train.benchmark)."""
+    """The benchmark card: BenchMARL MAPPO/IPPO/MASAC × MLP/GNN, SB3 PPO and JAX IPPO/MAPPO (MLP)
+    on every scenario, against the analytic laws (see the module docstring of train.benchmark)."""
 
     out: str = "results/card"
     """output folder (card.md, card.json, marl_eval/, plots/, runs/)"""
     scenarios: str = ",".join(SCENARIOS)
     """comma list of scenarios"""
     algorithms: str = ",".join(ALGORITHMS)
-    """comma list of mappo, ippo, masac (BenchMARL) and sb3_ppo (train.ppo)"""
+    """comma list of mappo, ippo, masac (BenchMARL), sb3_ppo (train.ppo), jax_ippo and jax_mappo
+    (train.jax_ppo)"""
     models: str = ",".join(MODELS)
-    """comma list of policy models: mlp, gnn (sb3_ppo has mlp only)"""
+    """comma list of policy models: mlp, gnn (sb3_ppo, jax_ippo and jax_mappo have mlp only)"""
     seeds: str = "3"
-    """training seeds: N (0..N-1), A-B, or a comma list"""
+    """training seeds of the BenchMARL and SB3 cells: N (0..N-1), A-B, or a comma list"""
+    jax_seeds: str = "10"
+    """training seeds of the JAX cells (same forms; 0: no JAX cells); every seed of a cell
+    trains in one program, one job per scenario and algorithm"""
+    jax_args: str = ""
+    """further train.jax_ppo options of the JAX cells, e.g. --jax-args='--lr 3e-4 --epochs 10'
+    (with '=': the value starts with --); default: its own defaults, which keep their lr 1e-3
+    whatever --lr says; the card sets the scenario, seeds, budget, robots, horizon, env
+    parameters, hidden sizes, devices and output itself"""
     frames: int = 130_000
     """training budget per run in frames (swarm-steps; SB3 gets frames * n_agents agent-steps);
     BenchMARL rounds it to whole iterations of --frames-per-batch"""
@@ -84,9 +106,11 @@ class Args:
     curve_episodes: int = 10
     """episodes of each in-training evaluation"""
     lr: float = 3e-4
-    """learning rate of every algorithm (BenchMARL's default is 5e-5)"""
+    """learning rate of the BenchMARL and SB3 cells (BenchMARL's default is 5e-5; the JAX cells
+    keep train.jax_ppo's, see --jax-args)"""
     mlp_cells: str = "64,64"
-    """hidden layers of the MLP policies and of every critic (and SB3's net_arch)"""
+    """hidden layers of the MLP policies and of every critic (SB3's net_arch, train.jax_ppo's
+    --hidden)"""
     gnn_head: str = "64,64"
     """hidden layers of the per-robot MLP head after the GNN layer ('': gnn_config's bare GATv2
     layer, whose linear logits overflow the squashed Gaussian to NaN on rendezvous)"""
@@ -116,6 +140,10 @@ class Args:
     """SB3 PPO minibatch size (agent-steps)"""
     sb3_n_epochs: int = 10
     """SB3 PPO passes over each rollout"""
+    comm_ablation: bool = True
+    """on a scenario with a message channel (rendezvous), also evaluate every learned run with
+    the messages it sends zeroed (rows <cell>+nocomm; no training); --no-comm-ablation: a card
+    without them (e.g. one written before them)"""
     train: bool = True
     """train the runs not finished yet; --no-train writes the card from the finished runs only
     (a long card can be read while it runs; the others are listed in card.md as pending)"""
@@ -137,10 +165,15 @@ class Args:
 
 #: what --quick puts in place of the options left at their defaults
 QUICK: dict[str, Any] = dict(
-    seeds="2", frames=200, n_agents=4, max_cycles=10, eval_episodes=2, scale_agents="4,8",
+    seeds="2", jax_seeds="0", frames=200, n_agents=4, max_cycles=10, eval_episodes=2, scale_agents="4,8",
     scale_episodes=2, n_envs=10, frames_per_batch=100, curve_points=2, curve_episodes=2,
     ppo_epochs=1, ppo_minibatch=100, sac_steps=2, sac_batch=64, sb3_num_swarms=4, sb3_n_steps=8,
-    sb3_batch_size=64, sb3_n_epochs=1)
+    sb3_batch_size=64, sb3_n_epochs=1,
+    jax_args="--n-envs 2 --rollout-steps 10 --epochs 1 --minibatches 2 --chunks 1")
+#: train.jax_ppo options the card sets itself (--jax-args may not name them)
+JAX_CARD_OPTIONS = ("--scenario", "--algorithm", "--seeds", "--total-agent-steps", "--n-agents",
+                    "--max-cycles", "--env-kwargs", "--hidden", "--devices", "--eval-episodes",
+                    "--out", "--resume", "--no-resume", "--progress", "--no-progress")
 
 #: options that change what a run trains (a result written with other values is trained again)
 TRAIN_KEYS = ("frames", "n_agents", "max_cycles", "n_envs", "frames_per_batch", "curve_points",
@@ -168,6 +201,16 @@ def _resolve(args: Args) -> Args:
         raise ValueError("--frames, --frames-per-batch and --n-envs must be >= 1")
     if args.jobs < 0:
         raise ValueError(f"--jobs must be >= 0 (0: one per CPU core), got {args.jobs}")
+    named = [o for o in JAX_CARD_OPTIONS
+             if any(t == o or t.startswith(o + "=") for t in shlex.split(args.jax_args))]
+    if named:
+        raise ValueError(f"--jax-args may not set {named}: the card sets them (its own options "
+                         "--seeds/--jax-seeds, --frames, --n-agents, --max-cycles, --mlp-cells)")
+    if _seeds(args.jax_seeds) and any(a in JAX_ALGORITHMS for a in _list(args.algorithms)):
+        from train.jax_ppo import check_args
+
+        for algo in JAX_ALGORITHMS:
+            check_args(jax_args(args, SCENARIOS[0], algo, [0], "."))
     if args.max_cycles is not None and args.max_cycles < 1:
         raise ValueError(f"--max-cycles must be >= 1, got {args.max_cycles}")
     if args.scenario_version is not None:
@@ -267,6 +310,16 @@ def _cpus() -> int:
 
 
 def _fingerprints(args: Args, job: dict) -> tuple[dict, dict]:
+    """``(training, evaluation)`` fingerprints of a run: the options that fix what it trains
+    and how it is evaluated. A JAX run's training fingerprint is train.jax_ppo's own
+    (:func:`jax_fingerprint`), with which the trainer skips it too."""
+    ev = {"eval_episodes": args.eval_episodes, "scale_agents": _scale_ns(args),
+          "scale_episodes": args.scale_episodes, "eval_seed0": EVAL_SEED0,
+          "metrics": EVAL_METRICS}
+    if job["algorithm"] != "analytic" and comm_ablation(args, job["scenario"]):
+        ev["comm_ablation"] = NOCOMM
+    if job["algorithm"] in JAX_ALGORITHMS:
+        return jax_fingerprint(args, job["scenario"], job["algorithm"], job["seed"]), ev
     train = {k: getattr(args, k) for k in TRAIN_KEYS}
     train.update({k: job[k] for k in ("scenario", "algorithm", "model", "seed")})
     train["scenario_version"] = scenario_version(args, job["scenario"])
@@ -278,25 +331,180 @@ def _fingerprints(args: Args, job: dict) -> tuple[dict, dict]:
     else:
         for k in ("sb3_num_swarms", "sb3_n_steps", "sb3_batch_size", "sb3_n_epochs"):
             train.pop(k)
-    ev = {"eval_episodes": args.eval_episodes, "scale_agents": _scale_ns(args),
-          "scale_episodes": args.scale_episodes, "eval_seed0": EVAL_SEED0,
-          "metrics": EVAL_METRICS}
     return train, ev
 
 
 def _jobs(args: Args) -> list[dict]:
+    """The card's units of training, in order: one per scenario × algorithm × model × seed,
+    except the JAX cells: one job per scenario × algorithm over every seed of --jax-seeds
+    (``seeds`` and ``names``: one run folder per seed)."""
     jobs = []
     for sc in _list(args.scenarios):
         base = _train_kwargs(args, sc)
         for algo in _list(args.algorithms):
             for model in _list(args.models):
-                if algo == "sb3_ppo" and model != "mlp":
+                if algo in MLP_ONLY and model != "mlp":
+                    continue
+                cell = {"scenario": sc, "algorithm": algo, "model": model,
+                        "label": f"{algo}/{model}", "task_kwargs": base}
+                if algo in JAX_ALGORITHMS:
+                    seeds = _seeds(args.jax_seeds)
+                    if seeds:
+                        jobs.append({**cell, "seeds": seeds, "name": f"{sc}__{algo}_{model}",
+                                     "names": [f"{sc}__{algo}_{model}__{s}" for s in seeds]})
                     continue
                 for seed in _seeds(args.seeds):
-                    jobs.append({"scenario": sc, "algorithm": algo, "model": model, "seed": seed,
-                                 "label": f"{algo}/{model}", "task_kwargs": base,
-                                 "name": f"{sc}__{algo}_{model}__{seed}"})
+                    jobs.append({**cell, "seed": seed, "name": f"{sc}__{algo}_{model}__{seed}"})
     return jobs
+
+
+def cell_labels(args: Args) -> list[str]:
+    """Every row label of the learned cells, in the card's order: ``<algorithm>/<model>`` for
+    each cell of --algorithms × --models (the MLP-only algorithms once), then, where the
+    no-communication ablation runs (:func:`comm_ablation` on some scenario), the same labels
+    with the :data:`NOCOMM` suffix."""
+    labels = [f"{a}/{m}" for a in _list(args.algorithms) for m in _list(args.models)
+              if not (a in MLP_ONLY and m != "mlp")
+              and (a not in JAX_ALGORITHMS or _seeds(args.jax_seeds))]
+    if any(comm_ablation(args, sc) for sc in _list(args.scenarios)):
+        labels += [label + NOCOMM for label in labels]
+    return labels
+
+
+# ---------------------------------------------------------------------------------------------
+# the message channel, the JAX cells, the update budget
+# ---------------------------------------------------------------------------------------------
+#: :func:`has_message_channel`'s answers per scenario
+_CHANNELS: dict[str, bool] = {}
+
+
+def has_message_channel(scenario: str) -> bool:
+    """Whether the robots of ``scenario`` send messages in their actions (an action block
+    ``message``, :meth:`Rendezvous.action_slices`) that others observe."""
+    if scenario not in _CHANNELS:
+        import swarm_marl
+
+        env = swarm_marl.parallel_env(scenario)
+        slices = getattr(env.scenario, "action_slices", None)
+        _CHANNELS[scenario] = slices is not None and "message" in slices()
+        env.close()
+    return _CHANNELS[scenario]
+
+
+def comm_ablation(args: Args, scenario: str) -> bool:
+    """Whether the card evaluates the learned runs of ``scenario`` also without messages
+    (``--comm-ablation`` and a scenario with a message channel)."""
+    return bool(args.comm_ablation) and has_message_channel(env_name(args, scenario))
+
+
+def _seed_text(seeds: list[int]) -> str:
+    """train.jax_ppo's --seeds for exactly ``seeds`` (one seed s is ``s-s``: ``s`` alone
+    means seeds 0..s-1)."""
+    return f"{seeds[0]}-{seeds[0]}" if len(seeds) == 1 else ",".join(map(str, seeds))
+
+
+def jax_argv(args: Args, scenario: str, algorithm: str, seeds: list[int], runs: str | Path
+             ) -> list[str]:
+    """The train.jax_ppo command line of one JAX cell: the card's env (:func:`_train_kwargs`:
+    n_agents, max_cycles, max_neighbors, the scenario's learner parameters), its budget
+    (--frames × n_agents agent-steps, rounded up to whole updates), its MLP sizes, the seeds,
+    one host device (one worker per core, and the same grouping of the seeds on every machine),
+    no evaluation of its own (the card evaluates), then --jax-args."""
+    base = _train_kwargs(args, scenario)
+    env_kwargs = {k: v for k, v in base.items() if k not in ("n_agents", "max_cycles")}
+    argv = ["--scenario", scenario, "--algorithm", algorithm.removeprefix("jax_"),
+            "--seeds", _seed_text(seeds), "--total-agent-steps", str(args.frames * args.n_agents),
+            "--n-agents", str(args.n_agents), "--env-kwargs", json.dumps(env_kwargs),
+            "--hidden", args.mlp_cells, "--devices", "1", "--eval-episodes", "0",
+            "--out", str(runs), "--no-progress"]
+    if "max_cycles" in base:
+        argv += ["--max-cycles", str(base["max_cycles"])]
+    return argv + shlex.split(args.jax_args)
+
+
+def jax_args(args: Args, scenario: str, algorithm: str, seeds: list[int], runs: str | Path):
+    """:class:`train.jax_ppo.Args` of :func:`jax_argv` (a ValueError where --jax-args holds
+    something train.jax_ppo does not take)."""
+    from train.common import parse_args
+    from train.jax_ppo import Args as JaxArgs
+
+    try:
+        return parse_args(JaxArgs, jax_argv(args, scenario, algorithm, seeds, runs))
+    except SystemExit:  # argparse's answer to an unknown option (its message is on stderr)
+        raise ValueError(f"--jax-args {args.jax_args!r}: not train.jax_ppo options (python -m "
+                         "train.jax_ppo --help lists them)") from None
+
+
+def jax_fingerprint(args: Args, scenario: str, algorithm: str, seed: int) -> dict:
+    """train.jax_ppo's training fingerprint of one seed of a JAX cell (``train_fp`` in its
+    ``result.json``)."""
+    from train.jax_ppo import train_fingerprint
+
+    return train_fingerprint(jax_args(args, scenario, algorithm, [seed], "."), seed)
+
+
+def update_budget(args: Args, algorithm: str) -> dict[str, Any]:
+    """How much gradient computation a run of ``algorithm`` gets from the card's options.
+
+    A gradient step is one optimizer step on one minibatch (every network of the algorithm
+    steps once: actor and critic, and MASAC's temperature). Frames are swarm-steps of
+    ``n_agents`` robots, each frame ``n_agents`` agent-steps of experience.
+
+    * BenchMARL MAPPO/IPPO: ``ppo_epochs × ceil(frames_per_batch / minibatch)`` steps per
+      iteration of ``frames_per_batch`` frames, minibatches of ``min(ppo_minibatch,
+      frames_per_batch)`` frames (BenchMARL's loop);
+    * BenchMARL MASAC: ``sac_steps`` steps per iteration, ``sac_batch`` frames each, sampled
+      from the replay memory;
+    * SB3 PPO: ``n_epochs × ceil(num_swarms · n_steps · n_agents / batch_size)`` steps per
+      rollout of ``num_swarms · n_steps`` frames, ``batch_size`` agent-steps each (SB3's last
+      minibatch of a pass holds the remainder);
+    * JAX IPPO/MAPPO: ``epochs × minibatches`` steps per update of ``n_envs · rollout_steps``
+      frames (train.jax_ppo's options, with --jax-args), ``n_envs · rollout_steps /
+      minibatches`` frames each.
+
+    Returns ``grad_steps_per_frame``, ``frames_per_grad_step`` (the minibatch in frames),
+    ``agent_steps_per_grad_step``, ``grad_steps_per_update``, ``frames_per_update``,
+    ``updates`` (iterations of the whole budget), ``grad_steps`` (in all), ``epochs`` (passes
+    over each frame collected; MASAC: the expected number of times a frame is sampled,
+    ``grad_steps_per_frame × frames_per_grad_step``) and ``rule`` (the formula, in words).
+    """
+    n = args.n_agents
+    if algorithm in ("mappo", "ippo"):
+        fpb = args.frames_per_batch
+        mb = min(args.ppo_minibatch, fpb)
+        per_update, frames_update, mb_frames = args.ppo_epochs * -(-fpb // mb), fpb, mb
+        updates = max(1, round(args.frames / fpb))
+        rule = "ppo_epochs × ceil(frames_per_batch / ppo_minibatch) / frames_per_batch"
+    elif algorithm == "masac":
+        fpb = args.frames_per_batch
+        per_update, frames_update, mb_frames = args.sac_steps, fpb, args.sac_batch
+        updates = max(1, round(args.frames / fpb))
+        rule = "sac_steps / frames_per_batch"
+    elif algorithm == "sb3_ppo":
+        frames_update = args.sb3_num_swarms * args.sb3_n_steps
+        per_update = args.sb3_n_epochs * -(-frames_update * n // args.sb3_batch_size)
+        mb_frames = args.sb3_batch_size / n
+        updates = -(-args.frames // frames_update)
+        rule = ("sb3_n_epochs × ceil(sb3_num_swarms · sb3_n_steps · n_agents / sb3_batch_size) "
+                "/ (sb3_num_swarms · sb3_n_steps)")
+    elif algorithm in JAX_ALGORITHMS:
+        from train.jax_ppo import updates_per_chunk
+
+        ja = jax_args(args, SCENARIOS[0], algorithm, [0], ".")  # the same on every scenario
+        frames_update = ja.n_envs * ja.rollout_steps
+        per_update = ja.epochs * ja.minibatches
+        mb_frames = frames_update / ja.minibatches
+        per_chunk, chunks = updates_per_chunk(ja, n)
+        updates = per_chunk * chunks
+        rule = "epochs × minibatches / (n_envs · rollout_steps) (train.jax_ppo)"
+    else:
+        raise ValueError(f"no update budget for {algorithm!r}; one of {list(ALGORITHMS)}")
+    per_frame = per_update / frames_update
+    return {"grad_steps_per_frame": per_frame, "frames_per_grad_step": float(mb_frames),
+            "agent_steps_per_grad_step": float(mb_frames * n),
+            "grad_steps_per_update": int(per_update), "frames_per_update": int(frames_update),
+            "updates": int(updates), "grad_steps": int(updates * per_update),
+            "epochs": float(per_frame * mb_frames), "rule": rule}
 
 
 def _show_progress(args: Args) -> bool:
