@@ -363,8 +363,9 @@ def comm_effect_lines(effect: dict[str, dict]) -> list[str]:
 
     lines = []
     for label, e in effect.items():
+        k = len(e["seeds"])
         line = (f"* {label}: {e['verdict']}: {iv(e['gain'])} {e['metric']} with messages over "
-                f"without ({len(e['seeds'])} seeds, paired)")
+                f"without ({k} seed{'s' if k != 1 else ''}, paired)")
         if "gap" in e:
             line += (f"; {e['law']} ({e['law_mean']:.3g}) minus the cell: {iv(e['gap'])} with "
                      f"messages, {iv(e['gap_nocomm'])} without")
