@@ -16,7 +16,9 @@ from train import benchmark as bm  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 CARD = ROOT / "results" / "card"
 #: the options the committed card was made with, where they are no longer the card's defaults
-COMMITTED = ["--scenario-version", "0", "--max-cycles", "200"]
+#: (v0 scenarios, 200-step episodes; it predates the JAX cells and the no-communication ablation)
+COMMITTED = ["--scenario-version", "0", "--max-cycles", "200", "--jax-seeds", "0",
+             "--no-comm-ablation"]
 SECTIONS = ("## Summary", "## Results at n", "## Aggregate score", "## Scale generalization")
 
 pytestmark = pytest.mark.skipif(not (CARD / "card.json").exists(), reason="no committed card")
