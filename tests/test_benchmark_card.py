@@ -1,9 +1,10 @@
 """The benchmark card (train.benchmark) end to end on its --quick budget.
 
-One quick card (4 scenarios × MAPPO/IPPO/MASAC × MLP/GNN + SB3 PPO, 2 seeds, 4 robots) is run
-once per module in two worker processes (about a minute on 2 cores); the tests read its
-outputs, rerun it, check that a trained policy is evaluated on the same seeded starts as the
-analytic laws, and that runs trained in this process give what the workers gave.
+One quick card (4 scenarios × MAPPO/IPPO/MASAC × MLP/GNN + SB3 PPO, 2 seeds, 4 robots; no JAX
+seeds; on rendezvous every learned run also without messages, ``+nocomm``) is run once per module
+in two worker processes (about a minute on 2 cores); the tests read its outputs, rerun it, check
+that a trained policy is evaluated on the same seeded starts as the analytic laws, and that runs
+trained in this process give what the workers gave.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ SCENARIOS = list(bm.SCENARIOS)
 BENCHMARL = [(a, m) for a in ("mappo", "ippo", "masac") for m in bm.MODELS]
 CELLS = BENCHMARL + [("sb3_ppo", "mlp")]
 SEEDS = bm._seeds(bm.QUICK["seeds"])
+#: the scenarios with a message channel: their learned cells also have ``<cell>+nocomm`` rows
+COMM = ["rendezvous"]
 
 
 @pytest.fixture(scope="module")
@@ -52,20 +55,49 @@ def test_outputs_cover_every_cell(card):
         section = md.split(f"### {sc}\n", 1)[1].split("### ", 1)[0]
         for algo, model in CELLS:
             assert f"| {algo}/{model} |" in section, (sc, algo, model)
+            # the no-communication ablation's row: on the scenario with messages, nowhere else
+            assert (f"| {algo}/{model}+nocomm |" in section) == (sc in COMM), (sc, algo, model)
             for seed in SEEDS:
                 assert (sc, algo, model, seed) in runs
+                assert ("nocomm" in runs[(sc, algo, model, seed)]) == (sc in COMM)
         assert "| random |" in section and "| zero |" in section
         labels = {rec["policy"] for rec in data["scenarios"][sc]["summary"]}
         assert {f"{a}/{m}" for a, m in CELLS} | {"random", "zero"} <= labels
+        assert {p for p in labels if p.endswith("+nocomm")} == \
+            ({f"{a}/{m}+nocomm" for a, m in CELLS} if sc in COMM else set())
         assert data["scenarios"][sc]["best_law"] not in bm.REFERENCES
         assert data["scenarios"][sc]["best_law"] in data["scenarios"][sc]["laws"]
         for kind in ("curves", "trajectories", "scale"):
             png = out / "plots" / f"{sc}_{kind}.png"
             assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
     assert (out / "plots" / "aggregate_score.png").stat().st_size > 1000
+    # the ablation exists on one task: not in the aggregates over tasks
     assert set(data["aggregate"]["scores"]) == {f"{a}/{m}" for a, m in CELLS} | {"zero"}
+    assert set(data["protocol"]["cells"]) == {f"{a}/{m}" for a, m in CELLS} | {"zero"}
+    assert set(data["protocol"]["ablation_cells"]) == {f"{a}/{m}+nocomm" for a, m in CELLS}
     assert "## Budget" in md and "## Aggregate score" in md and "## Scale generalization" in md
-    assert f"Training seeds {', '.join(map(str, SEEDS))};" in md
+    assert f"Training seeds {', '.join(map(str, SEEDS))} (`--seeds`; no JAX cells: " \
+        "`--jax-seeds 0`);" in md
+    # the MLP-only algorithms have no GNN row; the JAX cells none without --jax-seeds
+    assert "sb3_ppo/gnn" not in md and "jax_" not in md
+    # learned communication: one line per learned cell, with messages vs without
+    part = md.split("### Learned communication\n", 1)[1].split("## ", 1)[0]
+    assert set(data["comm_effect"]) == set(COMM)
+    for algo, model in CELLS:
+        line = next(x for x in part.splitlines() if x.startswith(f"* {algo}/{model}: "))
+        assert "with messages over without" in line and "consensus_rendezvous" in line
+    # the budget: every cell's gradient steps per frame and minibatch, from its options
+    args = bm._resolve(bm.Args(quick=True))
+    budget = md.split("## Budget\n", 1)[1].split("## ", 1)[0]
+    for algo, model in CELLS:
+        ub = bm.update_budget(args, algo)
+        row = next(x for x in budget.splitlines() if x.startswith(f"| {algo}/{model} |"))
+        assert row.split(" | ")[3:5] == [bm._fmt(ub["grad_steps_per_frame"]),
+                                         f"{ub['frames_per_grad_step']:g} "
+                                         f"({ub['agent_steps_per_grad_step']:g})"], row
+        for sc in SCENARIOS:
+            assert runs[(sc, algo, model, SEEDS[0])]["update_budget"] == ub
+    assert "+nocomm |" not in budget
     # the summary: one row per policy, one column per scenario, the tables' numbers
     summary = md.split("## Summary\n", 1)[1].split("## Results", 1)[0]
     first, scale = summary.split("| policy |")[1:3]
@@ -121,6 +153,8 @@ def test_trained_policies_play_the_analytic_laws_seeded_starts(card):
         for (s, _, _, _), r in runs.items():
             if s == sc:
                 assert r["starts"][n] == starts, (sc, r["label"])
+                if "nocomm" in r:  # the ablation: the same episodes, at the training n
+                    assert r["nocomm"]["starts"] == {n: starts}, (sc, r["label"])
                 # at every other n too, where the policy can act
                 for m, digests in r["starts"].items():
                     assert digests == analytic["random"]["starts"][m], (sc, r["label"], m)

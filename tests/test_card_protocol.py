@@ -5,8 +5,9 @@ number of the protocol can be computed by hand. Two tasks (``aggregation``, ``re
 each, ``random`` returns -100 and the task's reference law 0, so a run's normalised score is
 ``(R + 100) / 100``. The cells: ``mappo/mlp`` and ``ippo/mlp`` (3 seeds, configured),
 ``jax_ippo/mlp`` (10 seeds on aggregation, 9 on rendezvous: not in the configured cells, and
-its tasks have different numbers of seeds) and ``mappo/mlp+nocomm`` (rendezvous only, an
-evaluation-only cell).
+its tasks have different numbers of seeds; trained as JAX cells are, several seeds in one
+program) and ``mappo/mlp+nocomm`` (rendezvous only: the no-communication ablation, nested in the
+``mappo/mlp`` runs as ``result["nocomm"]``, as the card's runs carry it).
 """
 
 from __future__ import annotations
@@ -20,13 +21,14 @@ import pytest
 import swarm_marl
 from train.benchmark import card as C
 from train.benchmark import protocol as P
-from train.benchmark.config import Args, _resolve, env_name
+from train.benchmark.config import NOCOMM, Args, _resolve, env_name
 
 TASKS = ["aggregation", "rendezvous"]
 N = 4  # the quick card's robots
 FRAMES = list(range(0, 101, 10))
 
-#: (label, task) -> one (return, cost) per seed; score = (return + 100) / 100
+#: (label, task) -> one (return, cost) per seed; score = (return + 100) / 100 (the ``+nocomm``
+#: rows: the same seeds of their cell, evaluated without messages)
 RUNS: dict[tuple[str, str], list[tuple[float, float]]] = {
     ("mappo/mlp", "aggregation"): [(-80, 0), (-60, 0), (-40, 0)],         # 0.2, 0.4, 0.6
     ("mappo/mlp", "rendezvous"): [(-70, 0), (-30, 0), (-10, 0)],          # 0.3, 0.7, 0.9
@@ -65,21 +67,44 @@ def _analytic(args: Args, task: str) -> dict:
     return {"policies": policies, "laws": [law], "eval_s": 0.0}
 
 
+#: the fabricated runs' update budgets (config.update_budget's keys that the card shows)
+BUDGET = {"mappo": (0.025, 400.0), "ippo": (0.025, 400.0), "jax_ippo": (0.125, 32.0)}
+#: the JAX cell's programs' wall time per task (every seed of the task in one program)
+PROGRAM_S = {"aggregation": 50.0, "rendezvous": 90.0}
+
+
 def _results(out: Path) -> list[dict]:
     results = []
     for (label, task), runs in RUNS.items():
+        if label.endswith(NOCOMM):
+            continue
         algorithm, model = label.split("/")
         for seed, (ret, cost) in enumerate(runs):
             name = f"{task}__{algorithm}_{model}__{seed}"
             (out / "runs" / name).mkdir(parents=True, exist_ok=True)
             np.savez(out / "runs" / name / "trajectory.npz",
                      positions=np.random.default_rng(seed).normal(size=(11, N, 2)))
+            steps, batch = BUDGET[algorithm]
             r = {"scenario": task, "algorithm": algorithm, "model": model, "seed": seed,
                  "label": label, "frames": 100, "train_s": 1.0, "eval_s": 1.0,
-                 "episodes": {str(N): _episodes(label, ret, cost)}, "not_applicable": {}}
+                 "episodes": {str(N): _episodes(label, ret, cost)}, "not_applicable": {},
+                 "update_budget": {"grad_steps_per_frame": steps, "frames_per_grad_step": batch,
+                                   "agent_steps_per_grad_step": batch * N}}
             if _curve(label):
                 r["curve"] = _curve(label)
+            if algorithm.startswith("jax_"):
+                r.update(program_wall_s=PROGRAM_S[task], trained_with_seeds=list(range(len(runs))))
             results.append(r)
+    for (label, task), runs in RUNS.items():  # the ablation: inside its cell's runs
+        if not label.endswith(NOCOMM):
+            continue
+        for seed, (ret, cost) in enumerate(runs):
+            run = next(r for r in results if (r["label"], r["scenario"], r["seed"]) ==
+                       (label.removesuffix(NOCOMM), task, seed))
+            run["nocomm"] = {"label": label, "episodes": {str(N): _episodes(label, ret, cost)},
+                             "starts": {str(N): {}}, "start_positions": {str(N): {}},
+                             "env_kwargs": {str(N): {}}}
+            run["nocomm_eval_s"] = 0.5
     return results
 
 
@@ -118,12 +143,14 @@ def test_the_protocol_section_and_its_plots_are_written(card):
         png = out / "plots" / f"{name}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
         assert f"(plots/{name}.png)" in md
-    # every cell, the configured ones and those only the results name, has its row
+    # every cell, the configured ones and those only the results name, has its row; the
+    # ablation's rows (one task) are not aggregated over tasks
     over = _section(md, "### Over tasks")
-    for cell in ("mappo/mlp", "ippo/mlp", "jax_ippo/mlp", "mappo/mlp+nocomm", "zero"):
+    for cell in ("mappo/mlp", "ippo/mlp", "jax_ippo/mlp", "zero"):
         assert f"| {cell} |" in over, cell
-    assert set(data["protocol"]["cells"]) == {"mappo/mlp", "ippo/mlp", "jax_ippo/mlp",
-                                              "mappo/mlp+nocomm", "zero"}
+    assert "+nocomm" not in over
+    assert set(data["protocol"]["cells"]) == {"mappo/mlp", "ippo/mlp", "jax_ippo/mlp", "zero"}
+    assert set(data["protocol"]["ablation_cells"]) == {"mappo/mlp+nocomm"}
 
 
 def test_iqm_and_mean_are_the_hand_computed_ones(card):
@@ -159,33 +186,79 @@ def test_cells_with_other_seed_counts_and_missing_tasks(card):
     over = _section(md, "### Over tasks")
     assert _row(over, "jax_ippo/mlp")[1] == "9–10 × 2"
     assert "`jax_ippo/mlp`: seeds per task aggregation 10, rendezvous 9." in md
-    # the evaluation-only cell: aggregated and compared on rendezvous only
-    nocomm = cells["mappo/mlp+nocomm"]
-    assert nocomm["tasks"] == 1 and nocomm["iqm"] == pytest.approx(1.3 / 3)
-    assert "`mappo/mlp+nocomm`: on rendezvous only (1 of 2 tasks)" in md
+    # the ablation's cell: in its task's table only, with its own intervals
+    nocomm = data["protocol"]["ablation_cells"]["mappo/mlp+nocomm"]["per_task"]
+    assert set(nocomm) == {"rendezvous"}
+    assert nocomm["rendezvous"]["iqm"] == pytest.approx(1.3 / 3)  # 0.2, 0.3, 0.8
+    assert nocomm["rendezvous"]["runs"] == 3
     assert "mappo/mlp+nocomm" not in _section(md, "### Per task: aggregation")
-    assert "| mappo/mlp+nocomm |" in _section(md, "### Per task: rendezvous")
+    row = _row(_section(md, "### Per task: rendezvous"), "mappo/mlp+nocomm")
+    assert row[1:3] == ["3", C._fmt(1.3 / 3)]
+    assert "The `+nocomm` rows (the no-communication ablation: rendezvous only)" in md
+    # nor in the aggregate score, which says so
+    agg = _section(md, "## Aggregate score")
+    assert "+nocomm |" not in agg and "are not aggregated" in agg
+    assert set(data["aggregate"]["scores"]) == {"mappo/mlp", "ippo/mlp", "jax_ippo/mlp", "zero"}
 
 
 def test_probability_of_improvement_against_the_best_other_cell(card):
     _, data, md = card
     versus = data["protocol"]["versus_best_other"]
-    # nocomm on rendezvous: 0.2, 0.3, 0.8 against the best there (mappo/mlp: 0.3, 0.7, 0.9):
-    # of nine pairs one tie (0.3 = 0.3) and two wins (0.8 > 0.3, 0.7)
-    assert versus["mappo/mlp+nocomm"]["vs"] == "mappo/mlp"
-    assert versus["mappo/mlp+nocomm"]["p"] == pytest.approx(2.5 / 9)
-    assert versus["mappo/mlp+nocomm"]["tasks"] == ["rendezvous"]
-    assert versus["mappo/mlp+nocomm"]["low"] <= 2.5 / 9 <= versus["mappo/mlp+nocomm"]["high"]
     # over both tasks: ippo/mlp has the highest IQM (0.75), then mappo/mlp (0.5), then the JAX
-    # cell (0.49); the evaluation-only cell, on one task, is nobody's rival there
+    # cell (0.49); the ablation's cell is nobody's rival and has none
+    assert set(versus) == {"mappo/mlp", "ippo/mlp", "jax_ippo/mlp"}
     assert versus["mappo/mlp"]["vs"] == "ippo/mlp"
     assert versus["ippo/mlp"]["vs"] == "mappo/mlp"
     assert versus["jax_ippo/mlp"]["vs"] == "ippo/mlp"
     m = data["protocol"]["improvement_matrix"]
     assert m["mappo/mlp"]["ippo/mlp"] + m["ippo/mlp"]["mappo/mlp"] == pytest.approx(1.0)
-    assert m["mappo/mlp"]["mappo/mlp+nocomm"] == pytest.approx(1 - 2.5 / 9)
-    row = _row(_section(md, "### Over tasks"), "mappo/mlp+nocomm")
-    assert row[6] == C._fmt(2.5 / 9) and row[8] == "mappo/mlp"
+    assert set(m) == set(versus) and all("+nocomm" not in y for x in m for y in m[x])
+    row = _row(_section(md, "### Over tasks"), "jax_ippo/mlp")
+    assert row[8] == "ippo/mlp"
+
+
+def test_learned_communication_against_no_messages_and_the_law(card):
+    _, data, md = card
+    # mappo/mlp on rendezvous: returns -70, -30, -10 with messages, -80, -70, -20 without:
+    # paired gains 10, 40, 10 (mean 20, sd 10 sqrt(3)), t(2) interval [-23.0, +63.0]
+    e = data["comm_effect"]["rendezvous"]["mappo/mlp"]
+    half = 4.302652729749464 * 10 * np.sqrt(3) / np.sqrt(3)
+    assert e["gain"]["mean"] == pytest.approx(20.0)
+    assert (e["gain"]["low"], e["gain"]["high"]) == pytest.approx((20 - half, 20 + half))
+    assert e["verdict"] == "no difference resolved"
+    # the law returns 0 on every episode: the gaps are the cell's means, negated
+    assert e["gap"]["mean"] == pytest.approx(110 / 3)
+    assert e["gap_nocomm"]["mean"] == pytest.approx(170 / 3)
+    assert set(data["comm_effect"]) == {"rendezvous"}
+    assert set(data["comm_effect"]["rendezvous"]) == {"mappo/mlp"}  # the cell with an ablation
+    part = _section(md, "### Learned communication")
+    assert "On `rendezvous`:" in part
+    line = next(x for x in part.splitlines() if x.startswith("* mappo/mlp:"))
+    assert line.startswith("* mappo/mlp: no difference resolved: +20 [-23, +63] return")
+    assert "(3 seeds, paired)" in line and "+36.7" in line and "+56.7" in line
+
+
+def test_the_budget_states_every_cells_update_budget_and_jax_program_time(card):
+    _, data, md = card
+    budget = _section(md, "## Budget")
+    head = next(x for x in budget.splitlines() if x.startswith("| algorithm/model |"))
+    assert [c.strip() for c in head.strip("|").split("|")][3:6] == [
+        "grad steps per frame", "minibatch", "train s per run"]
+    assert _row(budget, "mappo/mlp")[1:5] == ["6", "100", "0.025", f"400 ({400 * N})"]
+    # the JAX cell: each program's wall time over the seeds it trained (50 s / 10, 90 s / 9)
+    jax = _row(budget, "jax_ippo/mlp")
+    assert jax[1:5] == ["19", "100", "0.125", f"32 ({32 * N})"]
+    assert jax[5] == f"{(50 + 90) / 19:.1f}"
+    assert data["budget"]["per_algorithm_model"]["jax_ippo/mlp"]["train_s"] == \
+        pytest.approx(140 / 19)
+    assert "train.jax_ppo program's wall time" in budget
+    # the ablation trains nothing: no row of its own
+    assert "+nocomm |" not in budget and "The `+nocomm` rows train nothing" in budget
+    # card.json: every run's update budget, and its ablation nested in it
+    for r in data["runs"]:
+        assert r["update_budget"]["grad_steps_per_frame"] == BUDGET[r["algorithm"]][0]
+        assert ("nocomm" in r) == (r["label"] == "mappo/mlp" and r["scenario"] == "rendezvous")
+    assert len(data["runs"]) == sum(len(v) for k, v in RUNS.items() if NOCOMM not in k[0])
 
 
 def test_the_plateau_figure_per_cell_and_task(card):

@@ -5,9 +5,19 @@ aggregate, the package versions. The figures are :mod:`train.benchmark.plots`'; 
 statistics (IQM, intervals, profiles, probability of improvement, the plateau figure) are
 :mod:`train.benchmark.protocol`'s.
 
-The cells are the configured ``algorithm/model`` labels followed by any other label the results
-carry (e.g. cells another trainer wrote into ``runs/``, or evaluation-only cells), in the order
-they first appear: a new kind of cell shows in every table without a change here."""
+The cells are the configured ``algorithm/model`` labels (:func:`config.cell_labels`: the MLP-only
+algorithms once, the ``+nocomm`` labels where the ablation runs) followed by any other label the
+results carry (e.g. cells another trainer wrote into ``runs/``, or evaluation-only cells), in the
+order they first appear: a new kind of cell shows in every table without a change here.
+
+The no-communication ablation's rows (``<cell>+nocomm``, :func:`evaluation.nocomm_results`:
+every learned rendezvous run's weights again, its sent messages zeroed) are rows of the tables
+of the task they were evaluated on (the per-task tables at the training n, the headline, the
+summary, the protocol's per-task table, the scale table) but not of the aggregates over tasks
+(the aggregate score, the protocol's rows over tasks, its profiles and probabilities of
+improvement): they exist on one task, and the paired comparison with their own cell is
+:func:`evaluation.comm_effect`'s, under "Learned communication". They train nothing, so the
+budget table has no row of theirs (their evaluation time is their runs')."""
 
 from __future__ import annotations
 
@@ -32,6 +42,8 @@ from .config import (
     BOOTSTRAP,
     COLUMNS,
     EVAL_SEED0,
+    JAX_ALGORITHMS,
+    NOCOMM,
     REFERENCES,
     SCALE_COLUMNS,
     SCENARIO_PARAMS,
@@ -41,9 +53,10 @@ from .config import (
     _scale_ns,
     _seeds,
     _train_kwargs,
+    cell_labels,
     env_name,
 )
-from .evaluation import _rollout
+from .evaluation import _rollout, comm_effect, comm_effect_lines, nocomm_results
 
 
 def _seed_mean(label: str, seed: int, rows: list[dict], n: int | None = None) -> dict:
@@ -217,10 +230,47 @@ def _rng(*names: str) -> np.random.Generator:
     return np.random.default_rng([zlib.crc32(name.encode()) for name in names])
 
 
+def _training_seeds(args: Args) -> str:
+    """The header's training seeds: ``--seeds``, and ``--jax-seeds`` where JAX cells are asked
+    for (--algorithms)."""
+    seeds = ", ".join(map(str, _seeds(args.seeds)))
+    if not any(a in JAX_ALGORITHMS for a in _list(args.algorithms)):
+        return seeds
+    jax = _seeds(args.jax_seeds)
+    if not jax:
+        return f"{seeds} (`--seeds`; no JAX cells: `--jax-seeds {args.jax_seeds}`)"
+    return (f"{seeds} (`--seeds`), of the JAX cells {', '.join(map(str, jax))} (`--jax-seeds`; "
+            "every seed of a JAX cell trains in one program)")
+
+
 def _seeds_cell(runs: dict[str, int]) -> str:
     counts = sorted(set(runs.values()))
     seeds = str(counts[0]) if len(counts) == 1 else f"{counts[0]}–{counts[-1]}"
     return f"{seeds} × {len(runs)}"
+
+
+def is_ablation(label: str) -> bool:
+    """Whether ``label`` is a no-communication ablation row (``<cell>+nocomm``): a row of its
+    one task's tables, not of the aggregates over tasks (module docstring)."""
+    return label.endswith(NOCOMM)
+
+
+def _train_seconds(run: dict) -> float:
+    """A run's training wall time for the budget: a JAX run's share of its train.jax_ppo program
+    (``program_wall_s``: the process' start, XLA's compilation and the vectorized training of
+    every seed the program trained, divided by those seeds), else the run's own ``train_s``."""
+    if "program_wall_s" in run:
+        return run["program_wall_s"] / max(1, len(run.get("trained_with_seeds") or [None]))
+    return run.get("train_s", 0.0)
+
+
+def _update_cells(budgets: list[dict]) -> tuple[str, str]:
+    """The budget table's gradient steps per frame and minibatch (frames, with agent-steps in
+    parentheses) of a cell's runs (:func:`config.update_budget`; distinct values joined)."""
+    steps = sorted({_fmt(b["grad_steps_per_frame"]) for b in budgets})
+    batch = sorted({f"{b['frames_per_grad_step']:g} ({b['agent_steps_per_grad_step']:g})"
+                    for b in budgets})
+    return (", ".join(steps) or "–"), (", ".join(batch) or "–")
 
 
 def plateau(per_seed: dict[str, dict[str, list[dict]]], gaps: dict[str, float]
@@ -267,15 +317,21 @@ def _protocol(card: dict, per_task: dict[str, dict[str, list[float]]], gaps: dic
     Per cell, over that cell's own runs × tasks of the normalised score (``per_task``, as the
     aggregate score): IQM and mean with stratified-bootstrap intervals, over tasks and per task;
     each learned cell's probability of improvement over the best other learned cell; the
-    performance profiles and the improvements as plots; the plateau figure of every cell.
+    performance profiles and the improvements as plots; the plateau figure of every cell. The
+    ablation rows (:func:`is_ablation`) are in the per-task tables only, with their own
+    intervals (``card.json``: ``ablation_cells``), and in none of the comparisons over tasks.
     """
     tasks = list(per_task)
     cells = {c: {t: per_task[t][c] for t in tasks if per_task[t].get(c)} for c in [*labels, "zero"]}
     cells = {c: v for c, v in cells.items() if v}
+    ablation = {c: cells.pop(c) for c in list(cells) if is_ablation(c)}
     learned = [c for c in cells if c != "zero"]
     if not learned:
         return [], {}
     stats = {c: protocol.aggregate_tasks(v, BOOTSTRAP, _rng(c)) for c, v in cells.items()}
+    per_task_stats = {c: stats[c]["per_task"] if c in stats else
+                      protocol.aggregate_tasks(ablation[c], BOOTSTRAP, _rng(c))["per_task"]
+                      for c in [*labels, "zero"] if c in stats or c in ablation}
     # each learned cell against the best other learned cell on its tasks: the highest IQM there,
     # among the cells that have every one of them
     versus: dict[str, dict] = {}
@@ -324,7 +380,12 @@ def _protocol(card: dict, per_task: dict[str, dict[str, list[float]]], gaps: dic
           "cell's tasks among the cells that have all of them) on a task, averaged over the "
           "tasks (Mann-Whitney; 0.5: no difference), with its stratified-bootstrap interval. "
           "`zero` (the swarm standing still) is resampled over its episodes, for reference. "
-          "Success and cost: their means over the cell's tasks.", "",
+          "Success and cost: their means over the cell's tasks."
+          + (f" The `{NOCOMM}` rows (the no-communication ablation: "
+             f"{', '.join(sorted({t for v in ablation.values() for t in v}))} only) are in the "
+             "per-task table of their task, not in the rows over tasks, the profiles or the "
+             "probabilities of improvement: they exist on one task, and their paired comparison "
+             "with their own cell is under Learned communication." if ablation else ""), "",
           "### Over tasks", "",
           "| cell | seeds × tasks | IQM | 95 % interval | mean | 95 % interval | "
           "P(> best other) | 95 % interval | best other | success | cost |",
@@ -349,10 +410,10 @@ def _protocol(card: dict, per_task: dict[str, dict[str, list[float]]], gaps: dic
         md += [f"### Per task: {t}", "",
                "| cell | seeds | IQM | 95 % interval | mean | 95 % interval | success | cost | "
                "return |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
-        for c, s in stats.items():
-            if t not in s["per_task"]:
+        for c, by_task in per_task_stats.items():
+            if t not in by_task:
                 continue
-            p = s["per_task"][t]
+            p = by_task[t]
             runs = f"{p['runs']} episodes" if c == "zero" else str(p["runs"])
             md.append(f"| {c} | {runs} | {_fmt(p['iqm'])} | {iv(p)} | {_fmt(p['mean'])} | "
                       f"{iv(p, 'mean_low', 'mean_high')} | {_pm(recs.get(c), 'success')} | "
@@ -387,12 +448,35 @@ def _protocol(card: dict, per_task: dict[str, dict[str, list[float]]], gaps: dic
                             "scores) and mean (of the per-task means) with stratified-bootstrap "
                             f"95 % intervals ({BOOTSTRAP} resamples); P(X > Y) over shared tasks",
               "tasks": tasks, "cells": stats, "versus_best_other": versus,
+              "ablation_cells": {c: {"per_task": by_task} for c, by_task in
+                                 per_task_stats.items() if c in ablation},
               "improvement_matrix": matrix,
               "profiles": {"taus": taus.tolist(),
                            **{c: {"fraction": f.tolist(), "low": b[0].tolist(),
                                   "high": b[1].tolist()} for c, (f, b) in profiles.items()}},
               "plateau": {"tail": PLATEAU_TAIL, "flag": PLATEAU_FLAG, "cells": flat}}
     return md, record
+
+
+def _communication(effects: dict[str, dict[str, dict]], n0: int) -> list[str]:
+    """Markdown lines of the card's "Learned communication" part: per scenario with the
+    ablation, :func:`comm_effect_lines` of :func:`comm_effect`."""
+    some = next(iter(next(iter(effects.values())).values()))
+    law, metric = some["law"], some["metric"]
+    md = ["### Learned communication", "",
+          f"Do the learned messages beat no messages? Every learned run evaluated again with the "
+          f"messages it sends zeroed (`<cell>{NOCOMM}`: the same weights and seeded episodes at "
+          f"n = {n0}; the links and the motion stay; `train.benchmark.NoComm`). Per cell: the "
+          f"mean over training seeds of the {metric} with messages minus without, with its "
+          "paired Student-t 95 % interval over seeds (the same weights and episodes make each "
+          "seed a pair); *messages help* when the interval lies above 0, *messages hurt* when "
+          f"below, else *no difference resolved*. Then how far the cell is from `{law}`: the "
+          f"law's mean {metric} over its episodes minus the cell's mean over seeds, with "
+          "messages and without, with Welch 95 % intervals (seeds against the law's episodes).",
+          ""]
+    for sc, effect in effects.items():
+        md += [f"On `{sc}`:", "", *comm_effect_lines(effect), ""]
+    return md
 
 
 def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, dict],
@@ -403,9 +487,10 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
     n0 = args.n_agents
     failed = [r for r in results if "failed" in r]
     results = [r for r in results if "failed" not in r]
-    labels = [f"{a}/{m}" for a in _list(args.algorithms) for m in _list(args.models)
-              if not (a == "sb3_ppo" and m != "mlp")]
-    for r in results:  # cells beyond the configured ones (module docstring)
+    # every row of the tables: the runs, then the ablation's evaluation-only rows (rendezvous)
+    evaluated = results + nocomm_results(results)
+    labels = cell_labels(args)
+    for r in evaluated:  # cells beyond the configured ones (module docstring)
         if r["label"] not in labels:
             labels.append(r["label"])
     plots = out / "plots"
@@ -416,7 +501,7 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
           f"Environment of every run: `{json.dumps(_train_kwargs(args, ''))}` (other parameters: "
           f"the scenario's defaults; rendezvous: also `{json.dumps(SCENARIO_PARAMS['rendezvous'])}`, "
           "see `train.benchmark.SCENARIO_PARAMS`). "
-          f"Training seeds {', '.join(map(str, _seeds(args.seeds)))}; evaluation on seeds "
+          f"Training seeds {_training_seeds(args)}; evaluation on seeds "
           f"{EVAL_SEED0}–{EVAL_SEED0 + args.eval_episodes - 1} (the same starts for every policy). "
           "Scenario versions: " + ", ".join(f"`{env_name(args, sc)}`" if args.scenario_version
                                             is not None else f"`{sc}` (latest)"
@@ -430,23 +515,37 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
            f"{args.frames} frames per run requested (one frame: one step of one swarm of {n0} "
            f"robots; SB3: {args.frames * n0} agent-steps). Wall time in seconds on "
            f"{platform.node() or 'this machine'} ({_cpus()} CPU cores), as each run recorded it "
-           "(runs skipped on a rerun keep the time of the invocation that trained them).", "",
-           "| algorithm/model | runs | frames per run | train s per run | frames/s | "
-           "eval s per run |", "|---|---:|---:|---:|---:|---:|"]
+           "(runs skipped on a rerun keep the time of the invocation that trained them). "
+           "Gradient steps per frame and the minibatch, in frames (agent-steps), from the "
+           "cell's options (`train.benchmark.update_budget`; a gradient step is one optimizer "
+           "step on one minibatch; `card.json` has each run's `update_budget`, with its rule)."
+           + (" JAX cells: train s per run is the train.jax_ppo program's wall time (the "
+              "process' start, XLA's compilation and the vectorized training of all the seeds "
+              "it trained together) divided by those seeds; the trainer's own training-loop "
+              "time per seed is the run's `train_s` in `card.json`."
+              if any(r["algorithm"] in JAX_ALGORITHMS for r in results) else "")
+           + (f" The `{NOCOMM}` rows train nothing: their evaluation is in their runs' eval s."
+              if len(evaluated) > len(results) else ""), "",
+           "| algorithm/model | runs | frames per run | grad steps per frame | minibatch | "
+           "train s per run | frames/s | eval s per run |",
+           "|---|---:|---:|---:|---:|---:|---:|---:|"]
     budget = {}
     for label in labels:
         rs = [r for r in results if r["label"] == label]
         if not rs:
             continue
-        tr = np.array([r.get("train_s", 0.0) for r in rs])
+        tr = np.array([_train_seconds(r) for r in rs])
         fr = np.array([r.get("frames", 0) for r in rs])
         ev = np.array([r.get("eval_s", 0.0) for r in rs])
+        ub = [r["update_budget"] for r in rs if "update_budget" in r]
         budget[label] = {"runs": len(rs), "frames": float(fr.mean()), "train_s": float(tr.mean()),
-                         "fps": float(fr.sum() / max(tr.sum(), 1e-9)), "eval_s": float(ev.mean())}
+                         "fps": float(fr.sum() / max(tr.sum(), 1e-9)), "eval_s": float(ev.mean()),
+                         "update_budget": ub[0] if ub else None}
         b = budget[label]
-        md.append(f"| {label} | {b['runs']} | {b['frames']:.0f} | {b['train_s']:.1f} | "
-                  f"{b['fps']:.0f} | {b['eval_s']:.1f} |")
-    total_train = sum(r.get("train_s", 0.0) for r in results)
+        steps, batch = _update_cells(ub)
+        md.append(f"| {label} | {b['runs']} | {b['frames']:.0f} | {steps} | {batch} | "
+                  f"{b['train_s']:.1f} | {b['fps']:.0f} | {b['eval_s']:.1f} |")
+    total_train = sum(_train_seconds(r) for r in results)
     total_eval = sum(r.get("eval_s", 0.0) for r in results) + \
         sum(a["eval_s"] for a in analytic.values())
     md += ["", f"Total: training {total_train / 60:.1f} min, evaluation {total_eval / 60:.1f} min "
@@ -477,7 +576,7 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
         rows = []
         for ev in an["policies"].values():
             rows += ev["episodes"][str(n0)]
-        rs = [r for r in results if r["scenario"] == sc]
+        rs = [r for r in evaluated if r["scenario"] == sc]
         seed_rows: list[tuple[dict, dict]] = []  # (run, its per-seed means), learned cells
         for label in labels:
             for r in sorted((r for r in rs if r["label"] == label), key=lambda r: r["seed"]):
@@ -520,7 +619,8 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
                   for lab in labels}
         curves = {k: v for k, v in curves.items() if v}
         f_curves = card_plots.curves(plots / f"{sc}_curves.png", sc, curves, ref)
-        f_traj = _trajectory_plot(sc, args, out, rs, labels, plots)
+        f_traj = _trajectory_plot(sc, args, out, [r for r in results if r["scenario"] == sc],
+                                  labels, plots)
         md += [f"### {sc}", "", table, "",
                f"Best analytic law: **{best}**." if best else "No analytic law applies.", "",
                f"![{sc} curves](plots/{f_curves.name})", "",
@@ -530,8 +630,19 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
                                  "starts": {name: ev["starts"] for name, ev in
                                             an["policies"].items()}}
 
+    # learned communication (the no-communication ablation) ---------------------------------------
+    effects = {}
+    for sc in scenarios:
+        effect = comm_effect(results, analytic, n0, sc)
+        if effect:  # learned runs evaluated without messages there
+            effects[sc] = effect
+    if effects:
+        md += _communication(effects, n0)
+        card["comm_effect"] = effects
+
     # aggregate score --------------------------------------------------------------------------
-    agg = _aggregate(per_task, [*labels, "zero"], np.random.default_rng(0))
+    over_tasks = [label for label in labels if not is_ablation(label)]
+    agg = _aggregate(per_task, [*over_tasks, "zero"], np.random.default_rng(0))
     card["aggregate"] = {"tasks": list(per_task), "scores": agg,
                          "definition": "mean over tasks of the per-seed mean of (R - R_random) / "
                                        "(R_best_law - R_random); stratified bootstrap 95 % "
@@ -544,7 +655,10 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
               "at most 1 there." if any("success" in r for r in card["scenarios"].get(
                   scenarios[0], {}).get("summary", [])) else "")
            + " Success and cost: their means over the same tasks (success: the share of "
-             "episodes that succeed; cost: robot-steps in violation per episode).",
+             "episodes that succeed; cost: robot-steps in violation per episode)."
+           + (f" The `{NOCOMM}` rows (the no-communication ablation) are not aggregated: they "
+              "exist on one task (see Learned communication)."
+              if any(is_ablation(label) for t in per_task for label in per_task[t]) else ""),
            "", "| algorithm/model | score | 95 % interval | success | cost | " +
            " | ".join(per_task) + " |", "|---|---:|---:|---:|---:|" + "---:|" * len(per_task)]
     for label, s in agg.items():
@@ -576,7 +690,7 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
             for n, eps in ev["episodes"].items():
                 rows += [{**r, "n": int(n)} for r in eps]
         na: dict[str, dict[str, str]] = {}
-        for r in sorted((r for r in results if r["scenario"] == sc),
+        for r in sorted((r for r in evaluated if r["scenario"] == sc),
                         key=lambda r: (labels.index(r["label"]), r["seed"])):
             for n, eps in r["episodes"].items():
                 rows.append(_seed_mean(r["label"], r["seed"], eps, int(n)))
@@ -618,10 +732,13 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
            "(BenchMARL's marl-eval output per run; `all.json` merged), `plots/*.png`, "
            "`runs/<scenario>__<algorithm>_<model>__<seed>/` (result, weights, logs). See "
            "`python -m train.benchmark --help` and the module docstring of `train.benchmark`.", ""]
-    for r in results:
+    for r in results:  # the ablation's rows are their runs' "nocomm"
         card["runs"].append({k: r[k] for k in ("scenario", "algorithm", "model", "seed", "label",
                                                "frames", "train_s", "eval_s", "episodes",
-                                               "starts", "not_applicable", "curve") if k in r})
+                                               "starts", "not_applicable", "curve",
+                                               "update_budget", "program_wall_s",
+                                               "trained_with_seeds", "nocomm", "nocomm_eval_s")
+                             if k in r})
     card["failed_runs"] = failed
     card["pending_runs"] = list(invocation.get("pending", []))
     card["analytic"] = analytic
