@@ -156,17 +156,27 @@ marl-eval where it installs.
 
 Outputs (under ``--out``, default ``results/card``)
 ---------------------------------------------------
-* ``card.md``: the budget (frames and wall time per run and in total), one table per scenario at
-  the training n with its curves and trajectories, the aggregate score, the scale tables.
-* ``card.json``: the same numbers, every episode's metrics and start digests, the config, the
-  package versions.
+* ``card.md``: the budget (per cell: frames, gradient steps per frame and minibatch, wall time
+  per run; the totals), the headline and summary tables, one table per scenario at the training
+  n with its curves and trajectories (on ``rendezvous`` with the ``+nocomm`` rows, and "Learned
+  communication": per learned cell, messages against none and both against
+  ``consensus_rendezvous``, with intervals), the aggregate score, the evaluation protocol (IQM
+  and mean with stratified-bootstrap intervals over tasks and per task, the probability of
+  improvement over the best other cell, the plateau figure), the scale tables. The ``+nocomm``
+  rows are in their task's tables and not in the aggregates over tasks.
+* ``card.json``: the same numbers, every run (its ``update_budget``, its ablation as
+  ``nocomm``) with every episode's metrics and start digests, per scenario every learned run's
+  success, cost, return, score and curve (``per_seed``), the protocol's statistics, the
+  communication effect (``comm_effect``), the config, the package versions.
 * ``marl_eval/<scenario>__<algorithm>_<model>__<seed>.json``: BenchMARL's marl-eval JSON of each
   run (``create_json=True``), its algorithm key renamed ``<algorithm>_<model>`` so that the MLP
   and GNN runs merge; ``marl_eval/all.json``: the card's runs merged.
 * ``plots/<scenario>_curves.png`` (sample efficiency: mean evaluation return vs frames, the laws
   and random as horizontal lines), ``plots/<scenario>_trajectories.png`` (every policy from the
   same seeded start), ``plots/<scenario>_scale.png`` (return vs n),
-  ``plots/aggregate_score.png``.
+  ``plots/aggregate_score.png``, ``plots/performance_profiles.png`` (the protocol's score
+  distributions: the share of a cell's runs above each normalised score, with bands) and
+  ``plots/probability_of_improvement.png`` (each learned cell against the best other one).
 * ``runs/<scenario>__<algorithm>_<model>__<seed>/``: ``result.json``, the weights
   (``policy.pt``, or SB3's ``model.zip``), ``trajectory.npz``, BenchMARL's folder (csv logs) or
   SB3's TensorBoard logs; ``runs/<scenario>__analytic/result.json``: the laws' and random's
