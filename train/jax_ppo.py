@@ -279,6 +279,7 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
 
     ``seed_axis``: the name of the vmap axis over seeds that ``chunk`` runs under (see
     :func:`over_seeds`), or None for one seed."""
+    import distrax
     import flax.linen as nn
     import jax
     import jax.numpy as jnp
@@ -328,9 +329,13 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
             return critic.apply(params["critic"], obs.reshape(obs.shape[:-2] + (n * obs_dim,)))
         return critic.apply(params["critic"], obs)[..., 0]
 
+    def pi(mean, log_std):
+        """The diagonal Gaussian policy (distrax, as in PureJaxRL's continuous PPO)."""
+        return distrax.MultivariateNormalDiag(mean, jnp.broadcast_to(jnp.exp(log_std),
+                                                                     mean.shape))
+
     def log_prob(action, mean, log_std):
-        z = (action - mean) * jnp.exp(-log_std)
-        return jnp.sum(-0.5 * z ** 2 - log_std - 0.5 * np.log(2 * np.pi), axis=-1)
+        return pi(mean, log_std).log_prob(action)
 
     def schedule(count):
         done = count // (args.epochs * args.minibatches)
@@ -379,7 +384,7 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
     def rollout_step(runner: Runner, _):
         key, k_act, k_env, k_reset = jax.random.split(runner.key, 4)
         mean, log_std = policy(runner.params, runner.obs)
-        action = mean + jnp.exp(log_std) * jax.random.normal(k_act, mean.shape)
+        action = pi(mean, log_std).sample(seed=k_act)
         last, env_state, reward, done, truncated, end = v_env_step(
             jax.random.split(k_env, E), runner.env_state, jnp.clip(action, low, high))
         # Auto-reset. A reset costs twice a step (the connected start is a rejection loop), so
@@ -427,7 +432,7 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
         ratio = jnp.exp(lp - traj.log_prob)
         pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - args.clip_eps, 1 + args.clip_eps) * adv)
         vf = 0.5 * (values(params, traj.obs) - target) ** 2
-        entropy = jnp.sum(log_std + 0.5 * np.log(2 * np.pi * np.e))
+        entropy = pi(jnp.zeros_like(log_std), log_std).entropy()
         pg, vf = jnp.sum(pg * w) / count, jnp.sum(vf * w) / count
         approx_kl = jnp.sum(((ratio - 1) - (lp - traj.log_prob)) * w) / count
         total = pg + args.vf_coef * vf - args.ent_coef * entropy
