@@ -52,7 +52,8 @@ def test_the_jax_cell_is_a_run_of_the_card(card):
     assert r["task_kwargs"] == bm._train_kwargs(args, SC)
     assert (r["label"], r["algorithm"], r["model"], r["seed"]) == ("jax_ippo/mlp", "jax_ippo",
                                                                    "mlp", 0)
-    assert r["agent_steps"] == args.frames * args.n_agents and r["frames"] == args.frames
+    jf = config.jax_frames(args)  # 2.5 x --frames (the JAX cells train to a plateau)
+    assert jf == 500 and r["agent_steps"] == jf * args.n_agents and r["frames"] == jf
     assert r["train_fp"] == config.jax_fingerprint(args, SC, "jax_ippo", 0)
     assert r["update_budget"] == bm.update_budget(args, "jax_ippo")
     # evaluated on the laws' seeded episodes
@@ -189,7 +190,8 @@ def test_gradient_steps_per_frame_of_every_cell():
     jx = ub(args, "jax_ippo")
     assert jx["grad_steps_per_frame"] == d.epochs * d.minibatches / (d.n_envs * d.rollout_steps)
     assert jx["grad_steps_per_frame"] == 4 * 64 / 2048 == 0.125
-    assert jx["updates"] == 64  # 1.3M agent-steps rounded up to whole updates of 20,480
+    # 2.5 x 1.3M agent-steps (the JAX cells' budget) rounded up to whole updates of 20,480
+    assert jx["updates"] == 160
     tuned = bm.Args(jax_args="--epochs 10 --minibatches 32")
     assert ub(tuned, "jax_mappo")["grad_steps_per_frame"] == 320 / 2048
     with pytest.raises(ValueError, match="no update budget"):
@@ -202,7 +204,7 @@ def test_the_jax_cells_train_on_the_cards_env_and_budget():
         for sc in bm.SCENARIOS:
             ja = config.jax_args(args, sc, "jax_mappo", [0, 1], "/tmp/x")
             assert jax_ppo.task_kwargs(ja) == bm._train_kwargs(args, sc), (argv, sc)
-            assert ja.total_agent_steps == args.frames * args.n_agents
+            assert ja.total_agent_steps == config.jax_frames(args) * args.n_agents
             assert (ja.algorithm, ja.hidden, ja.eval_episodes) == ("mappo", args.mlp_cells, 0)
             assert ja.max_cycles == args.max_cycles
             # the default horizon is the scenario's own, in the JAX engine too
@@ -248,4 +250,19 @@ def test_comm_effect_says_whether_messages_beat_none():
     line = bm.comm_effect_lines({"mappo/mlp": e})[0]
     assert line.startswith("* mappo/mlp: messages help: +10 [+10, +10] return")
     one = bm.comm_effect(results[:1], law, 4)["mappo/mlp"]
-    assert one["verdict"] == "no difference resolved" and np.isnan(one["gain"]["low"])
+    assert one["verdict"] == "no difference resolved" and one["gain"]["low"] is None
+    import json as _json  # card.json stays strict JSON with one seed
+
+    _json.dumps(one, allow_nan=False)
+    assert "+10 (no interval)" in bm.comm_effect_lines({"mappo/mlp": one})[0]
+
+
+def test_the_jax_budget_follows_frames_unless_given():
+    assert config.jax_frames(bm.Args()) == 325_000
+    assert config.jax_frames(bm.Args(frames=10_000)) == 25_000
+    assert config.jax_frames(bm.Args(frames=10_000, jax_frames=7)) == 7
+    args = bm._resolve(bm.parse_args(bm.Args, ["--jax-frames", "400000"]))
+    assert config.jax_args(args, "aggregation", "jax_ippo", [0], "/tmp/x").total_agent_steps \
+        == 4_000_000
+    with pytest.raises(ValueError, match="--jax-frames must be >= 1"):
+        bm._resolve(bm.parse_args(bm.Args, ["--jax-frames", "0"]))

@@ -82,6 +82,11 @@ class Args:
     frames: int = 130_000
     """training budget per run in frames (swarm-steps; SB3 gets frames * n_agents agent-steps);
     BenchMARL rounds it to whole iterations of --frames-per-batch"""
+    jax_frames: int | None = None
+    """training budget per JAX run in frames; default: JAX_BUDGET_FACTOR (2.5) × --frames, so
+    325,000 at the default 130,000: train.jax_ppo's IPPO on aggregation plateaus from about
+    200,000 frames (docs/jax.md), and issue 22 asks every JAX cell to be trained to a plateau
+    (the card's plateau figure checks it per cell)"""
     n_agents: int = 10
     """robots per swarm in training and in the main evaluation"""
     max_cycles: int | None = None
@@ -199,13 +204,16 @@ def _resolve(args: Args) -> Args:
                              f"{getattr(args, name)!r}")
     if args.frames < 1 or args.frames_per_batch < 1 or args.n_envs < 1:
         raise ValueError("--frames, --frames-per-batch and --n-envs must be >= 1")
+    if args.jax_frames is not None and args.jax_frames < 1:
+        raise ValueError(f"--jax-frames must be >= 1 (or left out: {JAX_BUDGET_FACTOR} x "
+                         f"--frames), got {args.jax_frames}")
     if args.jobs < 0:
         raise ValueError(f"--jobs must be >= 0 (0: one per CPU core), got {args.jobs}")
     named = [o for o in JAX_CARD_OPTIONS
              if any(t == o or t.startswith(o + "=") for t in shlex.split(args.jax_args))]
     if named:
         raise ValueError(f"--jax-args may not set {named}: the card sets them (its own options "
-                         "--seeds/--jax-seeds, --frames, --n-agents, --max-cycles, --mlp-cells)")
+                         "--seeds/--jax-seeds, --jax-frames, --n-agents, --max-cycles, --mlp-cells)")
     if _seeds(args.jax_seeds) and any(a in JAX_ALGORITHMS for a in _list(args.algorithms)):
         from train.jax_ppo import check_args
 
@@ -403,17 +411,27 @@ def _seed_text(seeds: list[int]) -> str:
     return f"{seeds[0]}-{seeds[0]}" if len(seeds) == 1 else ",".join(map(str, seeds))
 
 
+#: the JAX cells' budget per run, in multiples of --frames, where --jax-frames is not given
+JAX_BUDGET_FACTOR = 2.5
+
+
+def jax_frames(args: Args) -> int:
+    """Frames per JAX run: ``--jax-frames``, or :data:`JAX_BUDGET_FACTOR` × ``--frames``."""
+    return args.jax_frames if args.jax_frames is not None else \
+        int(round(JAX_BUDGET_FACTOR * args.frames))
+
+
 def jax_argv(args: Args, scenario: str, algorithm: str, seeds: list[int], runs: str | Path
              ) -> list[str]:
     """The train.jax_ppo command line of one JAX cell: the card's env (:func:`_train_kwargs`:
     n_agents, max_cycles, max_neighbors, the scenario's learner parameters), its budget
-    (--frames × n_agents agent-steps, rounded up to whole updates), its MLP sizes, the seeds,
+    (:func:`jax_frames` × n_agents agent-steps, rounded up to whole updates), its MLP sizes, the seeds,
     one host device (one worker per core, and the same grouping of the seeds on every machine),
     no evaluation of its own (the card evaluates), then --jax-args."""
     base = _train_kwargs(args, scenario)
     env_kwargs = {k: v for k, v in base.items() if k not in ("n_agents", "max_cycles")}
     argv = ["--scenario", scenario, "--algorithm", algorithm.removeprefix("jax_"),
-            "--seeds", _seed_text(seeds), "--total-agent-steps", str(args.frames * args.n_agents),
+            "--seeds", _seed_text(seeds), "--total-agent-steps", str(jax_frames(args) * args.n_agents),
             "--n-agents", str(args.n_agents), "--env-kwargs", json.dumps(env_kwargs),
             "--hidden", args.mlp_cells, "--devices", "1", "--eval-episodes", "0",
             "--out", str(runs), "--no-progress"]

@@ -272,24 +272,25 @@ def nocomm_results(results: list[dict]) -> list[dict]:
     return rows
 
 
-def _interval(values: np.ndarray) -> tuple[float, float, float]:
-    """Mean and Student-t 95 % interval of ``values`` (nan bounds with one value)."""
+def _interval(values: np.ndarray) -> tuple[float, float | None, float | None]:
+    """Mean and Student-t 95 % interval of ``values`` (None bounds with one value: card.json
+    stays strict JSON)."""
     from scipy import stats
 
     mean = float(values.mean())
     if len(values) < 2:
-        return mean, float("nan"), float("nan")
+        return mean, None, None
     half = float(stats.t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / np.sqrt(len(values)))
     return mean, mean - half, mean + half
 
 
-def _welch(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
-    """``mean(a) - mean(b)`` and its Welch 95 % interval (nan bounds without two of each)."""
+def _welch(a: np.ndarray, b: np.ndarray) -> tuple[float, float | None, float | None]:
+    """``mean(a) - mean(b)`` and its Welch 95 % interval (None bounds without two of each)."""
     from scipy import stats
 
     diff = float(a.mean() - b.mean())
     if len(a) < 2 or len(b) < 2:
-        return diff, float("nan"), float("nan")
+        return diff, None, None
     va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
     se = float(np.sqrt(va + vb))
     if se == 0.0:
@@ -310,7 +311,7 @@ def comm_effect(results: list[dict], analytic: dict, n: int, scenario: str = "re
     hurt"`` below 0, else ``"no difference resolved"``; ``gap`` and ``gap_nocomm``, ``law``'s
     mean over its episodes minus the cell's mean over seeds (with and without messages), with a
     Welch 95 % interval (seeds against episodes). Each entry also holds ``comm`` and
-    ``nocomm`` (mean, low, high over seeds) and ``seeds``. Intervals are nan with one seed.
+    ``nocomm`` (mean, low, high over seeds) and ``seeds``. Interval bounds are None with one seed.
 
     Args:
         results: the runs' results (their ``nocomm`` entries), e.g. main's list.
@@ -337,7 +338,8 @@ def comm_effect(results: list[dict], analytic: dict, n: int, scenario: str = "re
         comm = np.array([c for _, c, _ in per_seed])
         silent = np.array([s for _, _, s in per_seed])
         gain = _interval(comm - silent)
-        verdict = ("messages help" if gain[1] > 0 else "messages hurt" if gain[2] < 0
+        verdict = ("no difference resolved" if gain[1] is None else "messages help"
+                   if gain[1] > 0 else "messages hurt" if gain[2] < 0
                    else "no difference resolved")
         entry = {"seeds": [s for s, _, _ in per_seed], "metric": metric,
                  "comm": dict(zip(("mean", "low", "high"), _interval(comm))),
@@ -357,8 +359,8 @@ def comm_effect_lines(effect: dict[str, dict]) -> list[str]:
     help: +3.1 [0.4, 5.8] return over no messages (3 seeds, paired); 12.0 [8.1, 15.9] below
     consensus_rendezvous with messages, 15.1 [...] without.``"""
     def iv(d: dict) -> str:
-        if np.isnan(d["low"]):
-            return f"{d['mean']:+.3g} (1 seed, no interval)"
+        if d["low"] is None:
+            return f"{d['mean']:+.3g} (no interval)"
         return f"{d['mean']:+.3g} [{d['low']:+.3g}, {d['high']:+.3g}]"
 
     lines = []
