@@ -221,3 +221,13 @@ def test_bad_options_fail_early_without_creating_a_run(tmp_path):
     with pytest.raises(ValueError, match="n_agents"):
         sac.main(["--runs-dir", str(tmp_path), "--env-kwargs", '{"n_agents": -1}'])
     assert not list(tmp_path.iterdir())
+
+
+def test_the_usage_line_names_the_command_a_user_types():
+    import subprocess
+    import sys
+
+    for module in ("train.benchmark", "train.ppo", "train.jax_ppo"):
+        out = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True,
+                             text=True, check=True).stdout
+        assert out.startswith(f"usage: python -m {module} "), (module, out[:80])

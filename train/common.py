@@ -25,6 +25,7 @@ import dataclasses
 import inspect
 import json
 import os
+import sys
 import textwrap
 import time
 import types
@@ -151,15 +152,24 @@ def _converter(tp: Any):
     raise TypeError(f"unsupported field type {tp!r}")
 
 
-def parse_args(cls: type, argv: list[str] | None = None, description: str | None = None):
+def parse_args(cls: type, argv: list[str] | None = None, description: str | None = None,
+               prog: str | None = None):
     """Parse ``argv`` (default ``sys.argv[1:]``) into an instance of the dataclass ``cls``.
 
     Every field ``some_name`` becomes ``--some-name`` (booleans: ``--some-name`` /
-    ``--no-some-name``), with the field default and its attribute docstring as help.
+    ``--no-some-name``), with the field default and its attribute docstring as help. ``prog``
+    (the usage line's command) defaults to ``python -m <the module of cls>``.
     """
     hints = typing.get_type_hints(cls)
     docs = field_docs(cls)
-    parser = argparse.ArgumentParser(description=description or (cls.__doc__ or "").strip(),
+    if prog is None:
+        module = cls.__module__
+        if module == "__main__":  # run as python -m train.x: the module's own name
+            spec = getattr(sys.modules["__main__"], "__spec__", None)
+            module = spec.name if spec is not None else None
+        prog = f"python -m {module}" if module else None
+    parser = argparse.ArgumentParser(prog=prog,
+                                     description=description or (cls.__doc__ or "").strip(),
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     for f in dataclasses.fields(cls):
         conv, is_bool = _converter(hints[f.name])

@@ -458,7 +458,8 @@ def _task(kind: str, item: Any, args: Args, out: Path, work: bool = True) -> Any
 
 
 def main(argv: list[str] | None = None) -> dict:
-    args = _resolve(parse_args(Args, argv, description=__doc__.split("\n\n")[0]))
+    args = _resolve(parse_args(Args, argv, description=__doc__.split("\n\n")[0],
+                               prog="python -m train.benchmark"))
 
     # seeding block: every run seeds itself (BenchMARL: seed_everything(seed); SB3: seed=seed;
     # evaluation: env.reset(seed=1000 + i)), in this process or in a worker alike; torch
