@@ -19,17 +19,10 @@ module holds what they share, so that each script reads top to bottom:
 
 from __future__ import annotations
 
-import argparse
-import ast
 import dataclasses
-import inspect
 import json
 import os
-import sys
-import textwrap
 import time
-import types
-import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -115,78 +108,11 @@ class CommonArgs:
 
 
 # ---------------------------------------------------------------------------------------------
-# command line from a dataclass
+# command line from a dataclass (train.cli, re-exported: the scripts import it from here)
 # ---------------------------------------------------------------------------------------------
-def field_docs(cls: type) -> dict[str, str]:
-    """The attribute docstrings of a dataclass and its bases, ``{field: text}``."""
-    docs: dict[str, str] = {}
-    for klass in reversed(cls.__mro__):
-        if not dataclasses.is_dataclass(klass):
-            continue
-        try:
-            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
-        except (OSError, TypeError, SyntaxError):
-            continue
-        body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
-        for node, nxt in zip(body, body[1:], strict=False):
-            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
-                    and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
-                    and isinstance(nxt.value.value, str)):
-                docs[node.target.id] = " ".join(nxt.value.value.split())
-    return docs
+from train.cli import _converter, field_docs, parse_args  # noqa: E402,F401
 
 
-def _converter(tp: Any):
-    """``(parse function, is_bool)`` for a field type (int, float, str, bool, ``X | None``)."""
-    origin = typing.get_origin(tp)
-    if origin in (typing.Union, types.UnionType):
-        inner = [a for a in typing.get_args(tp) if a is not type(None)]
-        if len(inner) != 1:
-            raise TypeError(f"unsupported field type {tp!r}")
-        base, _ = _converter(inner[0])
-        return (lambda s: None if s.lower() in ("none", "") else base(s)), False
-    if tp is bool:
-        return bool, True
-    if tp in (int, float, str):
-        return tp, False
-    raise TypeError(f"unsupported field type {tp!r}")
-
-
-def parse_args(cls: type, argv: list[str] | None = None, description: str | None = None,
-               prog: str | None = None):
-    """Parse ``argv`` (default ``sys.argv[1:]``) into an instance of the dataclass ``cls``.
-
-    Every field ``some_name`` becomes ``--some-name`` (booleans: ``--some-name`` /
-    ``--no-some-name``), with the field default and its attribute docstring as help. ``prog``
-    (the usage line's command) defaults to ``python -m <the module of cls>``.
-    """
-    hints = typing.get_type_hints(cls)
-    docs = field_docs(cls)
-    if prog is None:
-        module = cls.__module__
-        if module == "__main__":  # run as python -m train.x: the module's own name
-            spec = getattr(sys.modules["__main__"], "__spec__", None)
-            module = spec.name if spec is not None else None
-        prog = f"python -m {module}" if module else None
-    parser = argparse.ArgumentParser(prog=prog,
-                                     description=description or (cls.__doc__ or "").strip(),
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    for f in dataclasses.fields(cls):
-        conv, is_bool = _converter(hints[f.name])
-        flag = "--" + f.name.replace("_", "-")
-        help_ = docs.get(f.name, " ")
-        if is_bool:
-            parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
-                                default=f.default, help=help_)
-        else:
-            parser.add_argument(flag, dest=f.name, type=conv, default=f.default, help=help_,
-                                metavar=f.name.upper())
-    return cls(**vars(parser.parse_args(argv)))
-
-
-# ---------------------------------------------------------------------------------------------
-# run folders and atomic writes
-# ---------------------------------------------------------------------------------------------
 def _in_root(name: str) -> property:
     """The read-only path ``root / name`` of a :class:`RunPaths`."""
     return property(lambda self: self.root / name, doc=f"``root / {name!r}``")

@@ -637,7 +637,7 @@ def save_params(path: Path, params, meta: dict) -> None:
 
 # -- main -----------------------------------------------------------------------------------
 def main(argv: list[str] | None = None) -> list[dict]:
-    from train.common import parse_args
+    from train.cli import parse_args
     from train.evaluate import _parse_seeds
 
     args = parse_args(Args, argv, description=__doc__.split("\n\n")[0])

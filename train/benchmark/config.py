@@ -443,7 +443,7 @@ def jax_argv(args: Args, scenario: str, algorithm: str, seeds: list[int], runs: 
 def jax_args(args: Args, scenario: str, algorithm: str, seeds: list[int], runs: str | Path):
     """:class:`train.jax_ppo.Args` of :func:`jax_argv` (a ValueError where --jax-args holds
     something train.jax_ppo does not take)."""
-    from train.common import parse_args
+    from train.cli import parse_args
     from train.jax_ppo import Args as JaxArgs
 
     try:
