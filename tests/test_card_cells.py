@@ -55,6 +55,8 @@ def test_the_jax_cell_is_a_run_of_the_card(card):
     jf = config.jax_frames(args)  # 2.5 x --frames (the JAX cells train to a plateau)
     assert jf == 500 and r["agent_steps"] == jf * args.n_agents and r["frames"] == jf
     assert r["train_fp"] == config.jax_fingerprint(args, SC, "jax_ippo", 0)
+    md = (out / "card.md").read_text()
+    assert f"the JAX cells {jf} (`--jax-frames`" in md  # the budget section states it
     assert r["update_budget"] == bm.update_budget(args, "jax_ippo")
     # evaluated on the laws' seeded episodes
     data = json.loads((out / "card.json").read_text())
