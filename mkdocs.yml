@@ -105,6 +105,7 @@ nav:
   - Benchmark card:
       - The card: card.md
       - The committed card: card/committed.md
+      - Tuning the learners: tuning.md
   - Benchmarks: benchmarks.md
   - Theory: theory.md
   - API reference:

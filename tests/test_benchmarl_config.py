@@ -1,0 +1,64 @@
+"""The card's BenchMARL configuration (train.benchmark.benchmarl_runner; docs/tuning.md): MASAC's
+entropy weight, target entropy and target-network update as the built experiment holds them."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+pytest.importorskip("benchmarl")
+
+from train.benchmark import benchmarl_runner as br  # noqa: E402
+from train.benchmark.config import Args, _resolve, _train_kwargs  # noqa: E402
+
+
+def _quick(**kw) -> Args:
+    return _resolve(Args(quick=True, **kw))
+
+
+@pytest.mark.parametrize("scenario", ["aggregation", "rendezvous"])
+def test_masac_loss_has_the_card_alpha_and_auto_target_entropy(tmp_path, scenario):
+    """The card's MASAC starts at α = MASAC_ALPHA_INIT and tunes α towards minus the action size
+    of one robot; its target Q-nets follow at τ = MASAC_POLYAK_TAU."""
+    args = _quick()
+    kw = _train_kwargs(args, scenario)
+    with br._silent():
+        exp = br._experiment("masac", "mlp", scenario, kw, 0, args, tmp_path, 1, policy_only=True)
+    assert exp.algorithm_config.alpha_init == br.MASAC_ALPHA_INIT
+    assert exp.algorithm_config.target_entropy == "auto"
+    assert not exp.algorithm_config.fixed_alpha
+    loss = exp.losses["agents"]
+    assert math.isclose(float(loss.log_alpha.detach().exp()), br.MASAC_ALPHA_INIT, rel_tol=1e-6)
+    action_size = exp.action_spec["agents", "action"].shape[-1]
+    assert float(loss.target_entropy) == -action_size
+    assert exp.config.polyak_tau == br.MASAC_POLYAK_TAU
+    # the target nets' update of the soft-Q loss is the one the experiment applies
+    assert math.isclose(exp.target_updaters["agents"].eps, 1 - br.MASAC_POLYAK_TAU)
+
+
+def test_masac_alpha_and_tau_follow_args_when_args_has_the_fields(tmp_path):
+    """``Args.sac_alpha_init`` and ``Args.sac_tau`` (once config.py has them) reach the loss and
+    the target-net updater; MASAC only: a PPO cell keeps BenchMARL's Polyak weight."""
+
+    @dataclasses.dataclass
+    class WithFields(Args):
+        sac_alpha_init: float = 0.2
+        sac_tau: float = 0.05
+
+    args = dataclasses.replace(WithFields(), **{k: getattr(_quick(), k) for k in
+                                                 ("frames", "n_agents", "max_cycles",
+                                                  "frames_per_batch")})
+    kw = _train_kwargs(args, "aggregation")
+    for sub in ("sac", "ppo"):
+        (tmp_path / sub).mkdir()
+    with br._silent():
+        exp = br._experiment("masac", "mlp", "aggregation", kw, 0, args, tmp_path / "sac", 1,
+                             policy_only=True)
+        ppo = br._experiment("mappo", "mlp", "aggregation", kw, 0, args, tmp_path / "ppo", 1,
+                             policy_only=True)
+    assert math.isclose(float(exp.losses["agents"].log_alpha.detach().exp()), 0.2,
+                        rel_tol=1e-6)
+    assert math.isclose(exp.target_updaters["agents"].eps, 1 - 0.05)
+    assert ppo.config.polyak_tau == 0.005  # BenchMARL's, untouched
