@@ -34,7 +34,8 @@ from .config import Args, _cells, _eval_kwargs
 #: per-step rewards of about -0.4, so the actor keeps ``loc`` ≈ 0 and the deterministic action
 #: ``tanh(loc)`` the card evaluates is ~0: the swarm does not move; Adam moves log α by about
 #: ``lr`` per step, so in the card's 4,550 steps α cannot fall below about 0.25. From 0.1 down
-#: the swarm moves (at 0.02 and below with saturated actions), and every such run measured
+#: the swarm moves on the 2-D tasks (at 0.02 and below with saturated actions; rendezvous'
+#: 37-entry action, entropy up to 106 nats, stays still at 0.1), and every such run measured
 #: returned less than standing still.
 MASAC_ALPHA_INIT = 1.0
 #: MASAC's Polyak weight of the target Q-nets' soft update, where ``Args`` has no ``sac_tau``
