@@ -3,7 +3,6 @@ entropy weight, target entropy and target-network update as the built experiment
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import pytest
@@ -11,7 +10,15 @@ import pytest
 pytest.importorskip("benchmarl")
 
 from train.benchmark import benchmarl_runner as br  # noqa: E402
-from train.benchmark.config import Args, _resolve, _train_kwargs  # noqa: E402
+from train.benchmark.config import (  # noqa: E402
+    MASAC_DEFAULTS,
+    Args,
+    _fingerprints,
+    _resolve,
+    _train_kwargs,
+)
+
+ALPHA, TAU = MASAC_DEFAULTS["sac_alpha_init"], MASAC_DEFAULTS["sac_tau"]
 
 
 def _quick(**kw) -> Args:
@@ -20,36 +27,28 @@ def _quick(**kw) -> Args:
 
 @pytest.mark.parametrize("scenario", ["aggregation", "rendezvous"])
 def test_masac_loss_has_the_card_alpha_and_auto_target_entropy(tmp_path, scenario):
-    """The card's MASAC starts at α = MASAC_ALPHA_INIT and tunes α towards minus the action size
-    of one robot; its target Q-nets follow at τ = MASAC_POLYAK_TAU."""
+    """The card's MASAC starts at BenchMARL's α = 1 and tunes α towards minus the action size
+    of one robot; its target Q-nets follow at BenchMARL's τ = 0.005."""
     args = _quick()
     kw = _train_kwargs(args, scenario)
     with br._silent():
         exp = br._experiment("masac", "mlp", scenario, kw, 0, args, tmp_path, 1, policy_only=True)
-    assert exp.algorithm_config.alpha_init == br.MASAC_ALPHA_INIT
+    assert exp.algorithm_config.alpha_init == ALPHA
     assert exp.algorithm_config.target_entropy == "auto"
     assert not exp.algorithm_config.fixed_alpha
     loss = exp.losses["agents"]
-    assert math.isclose(float(loss.log_alpha.detach().exp()), br.MASAC_ALPHA_INIT, rel_tol=1e-6)
+    assert math.isclose(float(loss.log_alpha.detach().exp()), ALPHA, rel_tol=1e-6)
     action_size = exp.action_spec["agents", "action"].shape[-1]
     assert float(loss.target_entropy) == -action_size
-    assert exp.config.polyak_tau == br.MASAC_POLYAK_TAU
+    assert exp.config.polyak_tau == TAU
     # the target nets' update of the soft-Q loss is the one the experiment applies
-    assert math.isclose(exp.target_updaters["agents"].eps, 1 - br.MASAC_POLYAK_TAU)
+    assert math.isclose(exp.target_updaters["agents"].eps, 1 - TAU)
 
 
 def test_masac_alpha_and_tau_follow_args_when_args_has_the_fields(tmp_path):
-    """``Args.sac_alpha_init`` and ``Args.sac_tau`` (once config.py has them) reach the loss and
-    the target-net updater; MASAC only: a PPO cell keeps BenchMARL's Polyak weight."""
-
-    @dataclasses.dataclass
-    class WithFields(Args):
-        sac_alpha_init: float = 0.2
-        sac_tau: float = 0.05
-
-    args = dataclasses.replace(WithFields(), **{k: getattr(_quick(), k) for k in
-                                                 ("frames", "n_agents", "max_cycles",
-                                                  "frames_per_batch")})
+    """``--sac-alpha-init`` and ``--sac-tau`` reach the loss and the target-net updater; MASAC
+    only: a PPO cell keeps BenchMARL's Polyak weight."""
+    args = _quick(sac_alpha_init=0.2, sac_tau=0.05)
     kw = _train_kwargs(args, "aggregation")
     for sub in ("sac", "ppo"):
         (tmp_path / sub).mkdir()
@@ -62,3 +61,16 @@ def test_masac_alpha_and_tau_follow_args_when_args_has_the_fields(tmp_path):
                         rel_tol=1e-6)
     assert math.isclose(exp.target_updaters["agents"].eps, 1 - 0.05)
     assert ppo.config.polyak_tau == 0.005  # BenchMARL's, untouched
+
+
+def test_masac_fingerprint_records_alpha_and_tau_only_off_their_defaults():
+    """Runs trained before the options existed keep their fingerprints (BenchMARL's values);
+    a changed α or τ retrains MASAC runs, and nothing else."""
+    job = {"scenario": "aggregation", "algorithm": "masac", "model": "mlp", "seed": 0,
+           "task_kwargs": {}}
+    base, _ = _fingerprints(Args(), job)
+    assert "sac_alpha_init" not in base and "sac_tau" not in base
+    changed, _ = _fingerprints(Args(sac_alpha_init=0.1, sac_tau=0.05), job)
+    assert changed == {**base, "sac_alpha_init": 0.1, "sac_tau": 0.05}
+    ppo, _ = _fingerprints(Args(sac_alpha_init=0.1), {**job, "algorithm": "mappo"})
+    assert ppo == _fingerprints(Args(), {**job, "algorithm": "mappo"})[0]

@@ -3,8 +3,8 @@ MASAC with an MLP or a GNN policy at the card's settings), one training run
 (:func:`_train_benchmarl`: weights, curve, marl-eval JSON), the trained policy acting in the
 PettingZoo env (:class:`BenchmarlPolicy`) and loaded back from its weights, and the marl-eval
 files merged (:func:`_merge_marl_eval`); MASAC's entropy weight and target-network update are
-set in one place (:func:`_masac`, :data:`MASAC_ALPHA_INIT`, :data:`MASAC_POLYAK_TAU`, or the
-``Args`` fields ``sac_alpha_init`` and ``sac_tau`` where config.py has them; docs/tuning.md).
+set in one place (:func:`_masac` and the experiment config, from the ``Args`` fields
+``sac_alpha_init`` and ``sac_tau``; docs/tuning.md).
 BenchMARL and torch are imported inside the functions."""
 
 from __future__ import annotations
@@ -28,31 +28,26 @@ from train.common_io import atomic_write
 
 from .config import Args, _cells, _eval_kwargs
 
-#: MASAC's initial entropy weight α, where ``Args`` has no ``sac_alpha_init`` field: BenchMARL's
-#: masac.yaml value, kept because no value searched beats ``zero`` (docs/tuning.md). At α = 1 the
-#: entropy bonus (α·H ≈ 1.4 per robot-step for the near-uniform squashed Gaussian) outweighs
-#: per-step rewards of about -0.4, so the actor keeps ``loc`` ≈ 0 and the deterministic action
-#: ``tanh(loc)`` the card evaluates is ~0: the swarm does not move; Adam moves log α by about
-#: ``lr`` per step, so in the card's 4,550 steps α cannot fall below about 0.25. From 0.1 down
-#: the swarm moves on the 2-D tasks (at 0.02 and below with saturated actions; rendezvous'
-#: 37-entry action, entropy up to 106 nats, stays still at 0.1), and every such run measured
-#: returned less than standing still.
-MASAC_ALPHA_INIT = 1.0
-#: MASAC's Polyak weight of the target Q-nets' soft update, where ``Args`` has no ``sac_tau``
-#: field: BenchMARL's base_experiment.yaml value, kept for the same reason. At 0.005 the target
-#: nets lag by about 200 gradient steps, so the card's 4,550 steps back the value up only about
-#: 23 times: the actor loss (-Q) ends near 17 while the returns put Q near -40 at γ = 0.99; at
-#: 0.05 it reaches that scale within the run (docs/tuning.md).
-MASAC_POLYAK_TAU = 0.005
+# MASAC's entropy weight and target-net update are Args.sac_alpha_init / Args.sac_tau, at
+# BenchMARL's 1.0 and 0.005 (config.MASAC_DEFAULTS), kept because no value searched beats
+# ``zero`` (docs/tuning.md). At α = 1 the entropy bonus (α·H ≈ 1.4 per robot-step for the
+# near-uniform squashed Gaussian) outweighs per-step rewards of about -0.4, so the actor keeps
+# ``loc`` ≈ 0 and the deterministic action ``tanh(loc)`` the card evaluates is ~0: the swarm
+# does not move; Adam moves log α by about ``lr`` per step, so in the card's 4,550 steps α
+# cannot fall below about 0.25. From 0.1 down the swarm moves on the 2-D tasks (at 0.02 and
+# below with saturated actions; rendezvous' 37-entry action, entropy up to 106 nats, stays
+# still at 0.1), and every such run measured returned less than standing still. At τ = 0.005
+# the target nets lag by about 200 gradient steps, so the card's 4,550 steps back the value up
+# only about 23 times; at 0.05 the value reaches its scale within the run.
 
 
 def _masac(base, args: Args):
-    """BenchMARL's ``MasacConfig`` ``base`` with the card's initial entropy weight:
-    ``args.sac_alpha_init`` where ``Args`` has that field, else :data:`MASAC_ALPHA_INIT`. The
+    """BenchMARL's ``MasacConfig`` ``base`` with the card's initial entropy weight
+    ``args.sac_alpha_init``. The
     target entropy stays BenchMARL's ``"auto"`` (minus the action size of one robot: -2 on the
     2-D tasks, -37 on rendezvous at n = 10) and α is tuned towards it from there."""
     return dataclasses.replace(
-        base, alpha_init=float(getattr(args, "sac_alpha_init", MASAC_ALPHA_INIT)))
+        base, alpha_init=float(args.sac_alpha_init))
 
 
 def _mlp(args: Args, cells: str | None = None):
@@ -102,7 +97,7 @@ def _experiment(algorithm: str, model: str, scenario: str, task_kwargs: dict, se
         cfg.clip_grad_val = args.ppo_clip_grad
     else:
         algorithm_config = _masac(algorithm_config, args)
-        cfg.polyak_tau = float(getattr(args, "sac_tau", MASAC_POLYAK_TAU))
+        cfg.polyak_tau = float(args.sac_tau)
     cfg.render = False
     cfg.checkpoint_interval, cfg.checkpoint_at_end = 0, False
     cfg.save_folder = str(folder)

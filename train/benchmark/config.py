@@ -137,6 +137,11 @@ class Args:
     """MASAC gradient steps per iteration (off_policy_n_optimizer_steps)"""
     sac_batch: int = 256
     """MASAC minibatch size in frames (off_policy_train_batch_size)"""
+    sac_alpha_init: float = 1.0
+    """MASAC's initial entropy weight α (BenchMARL's 1.0); no value searched both moves and
+    returns more than standing still at the card's budget (docs/tuning.md)"""
+    sac_tau: float = 0.005
+    """MASAC's Polyak weight of the target Q-nets' soft update (BenchMARL's polyak_tau)"""
     sb3_num_swarms: int = 16
     """swarms of SB3's vectorized env"""
     sb3_n_steps: int = 128
@@ -181,6 +186,9 @@ JAX_CARD_OPTIONS = ("--scenario", "--algorithm", "--seeds", "--total-agent-steps
                     "--out", "--resume", "--no-resume", "--progress", "--no-progress")
 
 #: options that change what a run trains (a result written with other values is trained again)
+#: MASAC's options that BenchMARL fixes by default (alpha_init, polyak_tau): a MASAC run's
+#: training fingerprint records them only where --sac-alpha-init / --sac-tau leave these
+MASAC_DEFAULTS = {"sac_alpha_init": 1.0, "sac_tau": 0.005}
 TRAIN_KEYS = ("frames", "n_agents", "max_cycles", "n_envs", "frames_per_batch", "curve_points",
               "curve_episodes", "lr", "mlp_cells", "gnn_head", "ppo_epochs", "ppo_minibatch",
               "ppo_lambda", "ppo_normalize_advantage", "ppo_clip_grad", "ppo_tanh_normal",
@@ -339,6 +347,10 @@ def _fingerprints(args: Args, job: dict) -> tuple[dict, dict]:
     else:
         for k in ("sb3_num_swarms", "sb3_n_steps", "sb3_batch_size", "sb3_n_epochs"):
             train.pop(k)
+    if job["algorithm"] == "masac":  # recorded where they leave BenchMARL's values, so runs
+        for k, default in MASAC_DEFAULTS.items():  # trained before the options keep their fp
+            if getattr(args, k) != default:
+                train[k] = getattr(args, k)
     return train, ev
 
 
