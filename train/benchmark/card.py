@@ -55,15 +55,10 @@ from .config import (
     _train_kwargs,
     cell_labels,
     env_name,
+    has_jax_cells,
     jax_frames,
 )
 from .evaluation import _rollout, comm_effect, comm_effect_lines, nocomm_results
-
-
-def _jax_cells(args: Args) -> bool:
-    """Whether the card has JAX cells (a JAX algorithm and at least one --jax-seeds)."""
-    return bool(_seeds(args.jax_seeds)) and any(a in JAX_ALGORITHMS
-                                                  for a in _list(args.algorithms))
 
 
 def _seed_mean(label: str, seed: int, rows: list[dict], n: int | None = None) -> dict:
@@ -522,7 +517,7 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
            f"{args.frames} frames per run requested (one frame: one step of one swarm of {n0} "
            f"robots; SB3: {args.frames * n0} agent-steps)"
            + (f"; the JAX cells {jax_frames(args)} (`--jax-frames`: trained to a plateau)"
-              if _jax_cells(args) else "") + ". Wall time in seconds on "
+              if has_jax_cells(args) else "") + ". Wall time in seconds on "
            f"{platform.node() or 'this machine'} ({_cpus()} CPU cores), as each run recorded it "
            "(runs skipped on a rerun keep the time of the invocation that trained them). "
            "Gradient steps per frame and the minibatch, in frames (agent-steps), from the "

@@ -222,7 +222,7 @@ def _resolve(args: Args) -> Args:
     if named:
         raise ValueError(f"--jax-args may not set {named}: the card sets them (its own options "
                          "--seeds/--jax-seeds, --jax-frames, --n-agents, --max-cycles, --mlp-cells)")
-    if _seeds(args.jax_seeds) and any(a in JAX_ALGORITHMS for a in _list(args.algorithms)):
+    if has_jax_cells(args):
         from train.jax_ppo import check_args
 
         for algo in JAX_ALGORITHMS:
@@ -421,6 +421,12 @@ def _seed_text(seeds: list[int]) -> str:
     """train.jax_ppo's --seeds for exactly ``seeds`` (one seed s is ``s-s``: ``s`` alone
     means seeds 0..s-1)."""
     return f"{seeds[0]}-{seeds[0]}" if len(seeds) == 1 else ",".join(map(str, seeds))
+
+
+def has_jax_cells(args: Args) -> bool:
+    """Whether the card has JAX cells: a JAX algorithm in --algorithms and some --jax-seeds."""
+    return bool(_seeds(args.jax_seeds)) and any(a in JAX_ALGORITHMS
+                                                  for a in _list(args.algorithms))
 
 
 #: the JAX cells' budget per run, in multiples of --frames, where --jax-frames is not given
