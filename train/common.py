@@ -110,7 +110,7 @@ class CommonArgs:
 # ---------------------------------------------------------------------------------------------
 # command line from a dataclass (train.cli, re-exported: the scripts import it from here)
 # ---------------------------------------------------------------------------------------------
-from train.cli import _converter, field_docs, parse_args  # noqa: E402,F401
+from train.cli import field_docs, parse_args  # noqa: E402,F401
 
 
 def _in_root(name: str) -> property:
