@@ -129,6 +129,23 @@ def test_sac_runs_checkpoints_its_replay_buffer_and_resumes(tmp_path):
     assert not (run / "tb").exists()
 
 
+@pytest.mark.parametrize("verbose", ["0", "1"])
+def test_a_run_without_tensorboard_leaves_nothing_in_the_temp_dir(tmp_path, monkeypatch,
+                                                                   verbose):
+    import tempfile
+
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    m = ppo.main(["--runs-dir", str(tmp_path / "runs"), "--verbose", verbose, "--num-swarms", "2",
+                  "--env-kwargs", json.dumps({"n_agents": 3}), "--no-tensorboard",
+                  "--checkpoint-freq", "0", "--n-steps", "16", "--batch-size", "48",
+                  "--total-timesteps", "96"])
+    assert m.num_timesteps == 96
+    # SB3 alone would leave an empty SB3-<date> folder there
+    assert [p.name for p in temp.iterdir() if p.name.startswith("SB3-")] == []
+
+
 def test_ppo_and_sac_work_on_the_supersuit_route(tmp_path):
     common = ["--runs-dir", str(tmp_path), "--verbose", "0", "--vec-env", "supersuit",
               "--num-swarms", "2", "--env-kwargs", json.dumps({"n_agents": 3}),

@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -238,6 +239,13 @@ def train_and_save(model, venv: VecEnv, args: CommonArgs, algo: str, paths: RunP
         callbacks.append(AtomicCheckpointCallback(args.checkpoint_freq, paths.checkpoints,
                                                   venv.num_envs, name_prefix=algo,
                                                   **checkpoint_kwargs))
+    if model.tensorboard_log is None:
+        # without tensorboard, SB3's learn() would log through a logger whose folder is a new
+        # empty SB3-<date> directory in the system's temp dir, one per run: log to stdout
+        # (verbose) or nowhere, with no folder
+        from stable_baselines3.common.logger import HumanOutputFormat, Logger
+
+        model.set_logger(Logger(None, [HumanOutputFormat(sys.stdout)] if model.verbose else []))
     steps = remaining_timesteps(args.total_timesteps, model.num_timesteps)
     if steps > 0:
         model.learn(total_timesteps=steps, callback=callbacks, tb_log_name=algo,
