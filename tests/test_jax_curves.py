@@ -49,5 +49,6 @@ def test_main_draws_the_figure_with_the_law_on_the_runs_episodes(tmp_path, capsy
 
 
 def test_no_runs_is_a_clear_error(tmp_path):
-    with pytest.raises(SystemExit, match="no finished train.jax_ppo ippo runs of 'aggregation'"):
+    with pytest.raises(SystemExit,
+                       match="no finished train.jax_ppo ippo mlp runs of 'aggregation'"):
         jax_curves.load_runs(tmp_path, "aggregation")

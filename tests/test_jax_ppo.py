@@ -210,6 +210,94 @@ def test_only_mappos_critic_sees_the_other_robots(algorithm):
         assert abs(v[3] - w[3]) > 1e-6
 
 
+@pytest.mark.parametrize("scenario, groups", [
+    ("aggregation", {"neighbor": 4}),
+    ("obstacles", {"neighbor": 4}),
+    ("path_following", {"neighbor": 4}),
+    ("rendezvous", {"message": 36, "neighbor": 4}),
+])
+def test_slot_groups_split_the_observation_into_own_features_and_slots(scenario, groups):
+    import swarm_marl
+
+    env = swarm_marl.parallel_env(scenario, n_agents=10, max_neighbors=9)
+    layout = env.observation_layout
+    g = jax_policy.slot_groups(layout)
+    stems = sorted(f.name[:-len("_mask")] for f in layout.fields
+                   if f.name.endswith("_mask") and layout.shapes[f.name] == (9,))
+    assert stems == sorted(groups)
+    assert [x.shape for x in g.slots] == [(9, groups[s]) for s in stems]
+    # every entry of the observation is used exactly once: own, a slot's feature or a mask
+    used = np.concatenate([g.own, *(x.ravel() for x in g.slots), *g.masks])
+    assert sorted(used.tolist()) == list(range(layout.size))
+    # a neighbour slot holds that neighbour's relative position and velocity, in that order
+    k = stems.index("neighbor")
+    pos, vel = layout.slices["neighbor_rel_pos"], layout.slices["neighbor_rel_vel"]
+    np.testing.assert_array_equal(g.slots[k][3], [pos.start + 6, pos.start + 7,
+                                                  vel.start + 6, vel.start + 7])
+    np.testing.assert_array_equal(g.masks[k], np.arange(layout.slices["neighbor_mask"].start,
+                                                        layout.slices["neighbor_mask"].stop))
+
+
+def test_deepsets_ignores_slot_order_and_empty_slots_and_loads_in_numpy(tmp_path):
+    """The deepsets policy: permuting the filled neighbour slots, or changing what an empty
+    slot holds, leaves the action unchanged; the numpy forward pass of train.evaluate's
+    jax:PATH equals the flax one."""
+    import jax
+    import jax.numpy as jnp
+
+    results = jax_ppo.main(tiny(tmp_path, "--seeds", "0-0", "--model", "deepsets",
+                                "--encoder", "8,8", "--eval-episodes", "1"))
+    run = tmp_path / "aggregation__jax_ippo_deepsets__0"
+    assert results[0]["label"] == "jax_ippo/deepsets" and (run / "params.npz").is_file()
+    pol = jax_policy.load(run)
+    assert pol.model == "deepsets" and len(pol.encoders) == 1
+    args = jax_ppo.Args(n_agents=4, max_cycles=20, env_kwargs=json.dumps(ENV), hidden="16,16",
+                        model="deepsets", encoder="8,8")
+    env = jax_ppo.make_env(args)
+    fns = jax_ppo.make_train(args, env)
+    params = fns["init"](jax.random.PRNGKey(3)).params["actor"]
+    lay = env.observation_layout
+    pos, vel, mask = (lay.slices[k] for k in ("neighbor_rel_pos", "neighbor_rel_vel",
+                                               "neighbor_mask"))
+    rng = np.random.default_rng(0)
+    o = rng.normal(size=fns["obs_dim"]).astype(np.float32)
+    o[mask] = [1, 1, 0]  # two filled slots, one empty
+    swapped = o.copy()
+    for sl, d in ((pos, 2), (vel, 2)):
+        block = o[sl].reshape(3, d)
+        swapped[sl] = block[[1, 0, 2]].ravel()
+    emptied = o.copy()
+    emptied[pos.start + 4:pos.start + 6] = 7.0  # what the empty slot holds
+    a, b, c = (np.asarray(fns["actor"].apply(params, jnp.asarray(x)))
+               for x in (o, swapped, emptied))
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(a, c, rtol=1e-5, atol=1e-6)
+    other = o.copy()
+    other[pos.start] += 0.5  # a filled slot moved: the action does
+    assert np.abs(np.asarray(fns["actor"].apply(params, jnp.asarray(other))) - a).max() > 1e-6
+    # numpy forward == flax forward, on the saved parameters
+    z = params_of(run)
+    tree = {"params": {}}
+    for key, v in z.items():
+        if key.startswith("actor/"):
+            *path, leaf = key.split("/")[1:]
+            node = tree["params"]
+            for name in path:
+                node = node.setdefault(name, {})
+            node[leaf] = jnp.asarray(v)
+    batch = rng.normal(size=(5, 4, fns["obs_dim"])).astype(np.float32)
+    batch[..., mask] = rng.integers(0, 2, size=(5, 4, 3))
+    mean = np.asarray(fns["actor"].apply(tree, jnp.asarray(batch)))
+    np.testing.assert_allclose(pol(batch), np.clip(mean, -1, 1), rtol=1e-5, atol=1e-6)
+
+
+def test_deepsets_needs_slots(tmp_path):
+    with pytest.raises(ValueError, match="--model"):
+        jax_ppo.main(tiny(tmp_path, "--model", "gnn"))
+    with pytest.raises(ValueError, match="--encoder"):
+        jax_ppo.main(tiny(tmp_path, "--model", "deepsets", "--encoder", "0"))
+
+
 @pytest.mark.parametrize("bad, match", [
     (["--algorithm", "qmix"], "--algorithm"),
     (["--minibatches", "3"], "--minibatches"),

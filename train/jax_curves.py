@@ -25,15 +25,16 @@ import numpy as np
 __all__ = ["load_runs", "main", "plot"]
 
 
-def load_runs(runs: Path, scenario: str, algorithm: str = "ippo") -> list[dict]:
-    """The finished runs ``<runs>/<scenario>__jax_<algorithm>_mlp__<seed>/result.json``, by
-    seed; a clear error when there are none."""
-    found = sorted(runs.glob(f"{scenario}__jax_{algorithm}_mlp__*/result.json"))
+def load_runs(runs: Path, scenario: str, algorithm: str = "ippo",
+              model: str = "mlp") -> list[dict]:
+    """The finished runs ``<runs>/<scenario>__jax_<algorithm>_<model>__<seed>/result.json``,
+    by seed; a clear error when there are none."""
+    found = sorted(runs.glob(f"{scenario}__jax_{algorithm}_{model}__*/result.json"))
     results = [json.loads(p.read_text()) for p in found]
     results = [r for r in results if r.get("scenario") == scenario]
     if not results:
-        raise SystemExit(f"--runs {runs}: no finished train.jax_ppo {algorithm} runs of "
-                         f"{scenario!r} (folders {scenario}__jax_{algorithm}_mlp__<seed>)")
+        raise SystemExit(f"--runs {runs}: no finished train.jax_ppo {algorithm} {model} runs of "
+                         f"{scenario!r} (folders {scenario}__jax_{algorithm}_{model}__<seed>)")
     return sorted(results, key=lambda r: r["seed"])
 
 
@@ -99,11 +100,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ap.add_argument("--runs", default="results/jax/runs", help="folder of the run folders")
     ap.add_argument("--scenarios", default="aggregation", help="comma list, one panel each")
     ap.add_argument("--algorithm", default="ippo", choices=("ippo", "mappo"))
+    ap.add_argument("--model", default="mlp", choices=("mlp", "deepsets"),
+                    help="train.jax_ppo --model of the runs")
     ap.add_argument("--out", default="docs/assets/jax_ippo_aggregation_curves.png")
     args = ap.parse_args(argv)
     panels = []
     for scenario in [s for s in args.scenarios.split(",") if s]:
-        results = load_runs(Path(args.runs), scenario, args.algorithm)
+        results = load_runs(Path(args.runs), scenario, args.algorithm, args.model)
         steps, curves = _curves(results)
         law, law_returns = _law_returns(scenario, results)
         final = [float(np.mean(_eval_returns(r))) for r in results]

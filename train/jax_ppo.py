@@ -66,7 +66,7 @@ __all__ = ["ALGORITHMS", "Args", "EXIT_HANG", "Watchdog", "main", "make_train", 
            "train_fingerprint"]
 
 ALGORITHMS = ("ippo", "mappo")
-MODEL = "mlp"
+MODELS = ("mlp", "deepsets")
 #: exit status when the watchdog names a hang
 EXIT_HANG = 3
 #: first evaluation seed (the card's): evaluation episode i uses seed 1000 + i
@@ -120,6 +120,12 @@ class Args:
     """entropy bonus coefficient"""
     max_grad_norm: float = 0.5
     """gradient-norm clip, of the policy's and of the critic's gradients apart"""
+    model: str = "mlp"
+    """policy network (and IPPO's critic): mlp (dense layers on the flat observation) or
+    deepsets (a shared encoder per neighbour slot, a masked sum over the slots, a dense head;
+    swarm_marl scenarios only)"""
+    encoder: str = "32,32"
+    """hidden layers of deepsets' per-slot encoder (its code is the last layer's width)"""
     hidden: str = "64,64"
     """hidden layer sizes of the actor and of the critic"""
     activation: str = "tanh"
@@ -157,10 +163,10 @@ TRAIN_KEYS = ("scenario", "algorithm", "total_agent_steps", "n_envs", "rollout_s
               "bootstrap_truncation", "chunks")
 
 
-def _hidden(text: str) -> tuple[int, ...]:
+def _hidden(text: str, name: str = "--hidden") -> tuple[int, ...]:
     sizes = tuple(int(s) for s in text.split(",") if s.strip())
     if not sizes or min(sizes) < 1:
-        raise ValueError(f"--hidden must be a comma list of positive sizes, got {text!r}")
+        raise ValueError(f"{name} must be a comma list of positive sizes, got {text!r}")
     return sizes
 
 
@@ -176,6 +182,8 @@ def check_args(args: Args) -> None:
     if frames % args.minibatches:
         raise ValueError(f"--minibatches ({args.minibatches}) must divide the frames of a rollout, "
                          f"n_envs * rollout_steps = {frames}")
+    if args.model not in MODELS:
+        raise ValueError(f"--model must be one of {MODELS}, got {args.model!r}")
     if args.activation not in ("tanh", "relu"):
         raise ValueError(f"--activation must be tanh or relu, got {args.activation!r}")
     if not (0 < args.gamma <= 1 and 0 <= args.gae_lambda <= 1):
@@ -186,6 +194,7 @@ def check_args(args: Args) -> None:
     if args.devices < 0 or args.watchdog_s < 0 or args.eval_episodes < 0:
         raise ValueError("--devices, --watchdog-s and --eval-episodes must be >= 0")
     _hidden(args.hidden)
+    _hidden(args.encoder, "--encoder")
     if not isinstance(json.loads(args.env_kwargs), dict):
         raise ValueError(f"--env-kwargs must be a JSON dict, got {args.env_kwargs!r}")
 
@@ -214,9 +223,9 @@ def task_kwargs(args: Args) -> dict[str, Any]:
     return kw
 
 
-def run_name(scenario: str, algorithm: str, seed: int) -> str:
-    """The card's run-folder name: ``<scenario>__jax_<algorithm>_mlp__<seed>``."""
-    return f"{scenario.replace(':', '_')}__jax_{algorithm}_{MODEL}__{seed}"
+def run_name(scenario: str, algorithm: str, seed: int, model: str = "mlp") -> str:
+    """The card's run-folder name: ``<scenario>__jax_<algorithm>_<model>__<seed>``."""
+    return f"{scenario.replace(':', '_')}__jax_{algorithm}_{model}__{seed}"
 
 
 def make_env(args: Args):
@@ -315,9 +324,45 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
             return nn.Dense(self.out, kernel_init=nn.initializers.orthogonal(self.out_scale),
                             bias_init=nn.initializers.zeros)(x)
 
-    actor = MLP(hidden, act_dim, 0.01)
-    # IPPO: V(o_i) per robot; MAPPO: V(o_1, ..., o_N) -> one value per robot
-    critic = MLP(hidden, n if mappo else 1, 1.0)
+    class DeepSets(nn.Module):
+        """``--model deepsets``: each slot group's slots (e.g. the visible neighbours) through
+        one shared encoder per group (``--encoder`` layers), a masked sum over the slots divided
+        by K, then the own features and the pooled codes through an :class:`MLP` head of
+        ``sizes`` (a sum over neighbours of one pair function, as in the thesis' laws; it
+        ignores the slots' order and what the empty slots hold)."""
+
+        sizes: tuple[int, ...]
+        out: int
+        out_scale: float
+
+        @nn.compact
+        def __call__(self, x):
+            parts = [x[..., groups.own]]
+            for g, (idx, mask) in enumerate(zip(groups.slots, groups.masks)):
+                h = x[..., idx]
+                for j, size in enumerate(encoder):
+                    h = act_fn(nn.Dense(size, kernel_init=nn.initializers.orthogonal(np.sqrt(2)),
+                                        bias_init=nn.initializers.zeros,
+                                        name=f"encoder_{g}_Dense_{j}")(h))
+                parts.append(jnp.sum(h * x[..., mask][..., None], axis=-2) / idx.shape[0])
+            return MLP(self.sizes, self.out, self.out_scale, name="head")(
+                jnp.concatenate(parts, axis=-1))
+
+    if args.model == "deepsets":
+        from train.jax_policy import slot_groups
+
+        layout = getattr(env, "observation_layout", None)
+        if layout is None:
+            raise ValueError(f"--model deepsets needs a swarm_marl scenario (its observation "
+                             f"layout names the slots); {args.scenario} has none: use --model mlp")
+        groups, encoder = slot_groups(layout), _hidden(args.encoder, "--encoder")
+        net = DeepSets
+    else:
+        groups, net = None, MLP
+    actor = net(hidden, act_dim, 0.01)
+    # IPPO: V(o_i) per robot (the actor's architecture); MAPPO: an MLP on V(o_1, ..., o_N) ->
+    # one value per robot
+    critic = MLP(hidden, n, 1.0) if mappo else net(hidden, 1, 1.0)
 
     def policy(params, obs):
         """Mean and log-std of the Gaussian over actions, ``(..., N, A)``."""
@@ -479,7 +524,7 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
     return {"init": init, "chunk": chunk, "actor": actor, "critic": critic, "policy": policy,
             "values": values, "obs_dim": obs_dim, "act_dim": act_dim, "n_agents": n,
             "action_low": np.asarray(low), "action_high": np.asarray(high),
-            "updates_per_chunk": per_chunk, "chunks": chunks,
+            "updates_per_chunk": per_chunk, "chunks": chunks, "groups": groups,
             "agent_steps_per_update": E * T * n}
 
 
@@ -590,7 +635,9 @@ def over_seeds(fns: dict[str, Any]) -> tuple[Callable, Callable]:
 
 def _fingerprint(args: Args, kw: dict, seed: int) -> dict:
     fp = {k: getattr(args, k) for k in TRAIN_KEYS}
-    fp.update(task_kwargs=kw, seed=seed, model=MODEL)
+    fp.update(task_kwargs=kw, seed=seed, model=args.model)
+    if args.model != "mlp":
+        fp["encoder"] = args.encoder
     return fp
 
 
@@ -603,8 +650,8 @@ def train_fingerprint(args: Args, seed: int) -> dict:
 def _ckpt_path(args: Args, seeds: list[int], kw: dict) -> Path:
     fps = [_fingerprint(args, kw, s) for s in seeds]
     digest = hashlib.sha1(json.dumps(fps, sort_keys=True).encode()).hexdigest()[:12]
-    return Path(args.out) / ".jax_ppo" / f"{run_name(args.scenario, args.algorithm, 'group')}" \
-        f"_{digest}.npz"
+    group = run_name(args.scenario, args.algorithm, "group", args.model)
+    return Path(args.out) / ".jax_ppo" / f"{group}_{digest}.npz"
 
 
 def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -653,7 +700,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     todo = []
     results: dict[int, dict] = {}
     for s in seeds:
-        path = out / run_name(args.scenario, args.algorithm, s) / "result.json"
+        path = out / run_name(args.scenario, args.algorithm, s, args.model) / "result.json"
         old = json.loads(path.read_text()) if path.exists() else None
         if old is not None and old.get("train_fp") == _fingerprint(args, kw, s):
             results[s] = old
@@ -742,22 +789,29 @@ def main(argv: list[str] | None = None) -> list[dict]:
 
     # -- per seed: params, evaluation, result.json (last) ----------------------------------------
     params = jax.device_get(runner.params)
-    meta = {"algorithm": args.algorithm, "hidden": args.hidden, "activation": args.activation,
+    meta = {"algorithm": args.algorithm, "model": args.model, "hidden": args.hidden,
+            "encoder": args.encoder,
+            "activation": args.activation,
             "obs_dim": fns["obs_dim"], "act_dim": fns["act_dim"], "n_agents": fns["n_agents"],
             "action_low": fns["action_low"], "action_high": fns["action_high"]}
+    if fns["groups"] is not None:
+        g = fns["groups"]
+        meta.update({"own_idx": g.own, "groups": len(g.slots),
+                     **{f"slot_idx_{i}": x for i, x in enumerate(g.slots)},
+                     **{f"mask_idx_{i}": x for i, x in enumerate(g.masks)}})
     curve = {k: np.concatenate([h[k] for h in history], axis=-1).reshape(len(padded), -1)
              for k in history[0]}
     updates = curve["episode_return"].shape[-1]
     agent_steps = (np.arange(1, updates + 1) * fns["agent_steps_per_update"]).tolist()
     for i, s in enumerate(todo):
-        run_dir = out / run_name(args.scenario, args.algorithm, s)
+        run_dir = out / run_name(args.scenario, args.algorithm, s, args.model)
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "result.json").unlink(missing_ok=True)
         d, j = divmod(i, per_dev)
         save_params(run_dir / "params.npz", jax.tree.map(lambda x, d=d, j=j: x[d, j], params), meta)
         result = {
-            "scenario": args.scenario, "algorithm": f"jax_{args.algorithm}", "model": MODEL,
-            "seed": s, "label": f"jax_{args.algorithm}/{MODEL}", "task_kwargs": kw,
+            "scenario": args.scenario, "algorithm": f"jax_{args.algorithm}", "model": args.model,
+            "seed": s, "label": f"jax_{args.algorithm}/{args.model}", "task_kwargs": kw,
             "train_fp": _fingerprint(args, kw, s), "args": dataclasses.asdict(args),
             "frames": updates * fns["agent_steps_per_update"] // fns["n_agents"],
             "agent_steps": updates * fns["agent_steps_per_update"],
@@ -825,7 +879,7 @@ def _evaluate(args: Args, kw: dict, run_dir: Path) -> dict:
             obs, *_ = env.step(act({a: obs[a] for a in env.agents}))
             traj.append(env.positions)
         env.close()
-    label = f"jax_{args.algorithm}/{MODEL}"
+    label = f"jax_{args.algorithm}/{args.model}"
     for r in rows:
         r["policy"] = label
     buf = io.BytesIO()
