@@ -271,6 +271,11 @@ def test_scale_reason_names_the_fields_that_depend_on_n():
 def test_quick_keeps_explicit_options():
     args = bm._resolve(bm.parse_args(bm.Args, ["--quick", "--frames", "300", "--seeds", "1"]))
     assert (args.frames, args.seeds, args.n_agents) == (300, "1", bm.QUICK["n_agents"])
+    # an option given at its default value is kept too, by the command line as by main()
+    argv = ["--quick", "--jax-seeds", bm.Args().jax_seeds, "--n-agents", str(bm.Args().n_agents)]
+    args = bm._resolve(bm.parse_args(bm.Args, argv), bm.given_fields(bm.Args, argv))
+    assert (args.jax_seeds, args.n_agents) == (bm.Args().jax_seeds, bm.Args().n_agents)
+    assert bm.QUICK["jax_seeds"] != bm.Args().jax_seeds and args.frames == bm.QUICK["frames"]
     with pytest.raises(ValueError, match="--algorithms"):
         bm._resolve(bm.Args(algorithms="mappo,qmix"))
 

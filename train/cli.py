@@ -18,7 +18,7 @@ import types
 import typing
 from typing import Any
 
-__all__ = ["field_docs", "parse_args"]
+__all__ = ["field_docs", "given_fields", "parse_args"]
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -64,14 +64,28 @@ def parse_args(cls: type, argv: list[str] | None = None, description: str | None
     ``--no-some-name``), with the field default and its attribute docstring as help. ``prog``
     (the usage line's command) defaults to ``python -m <the module of cls>``.
     """
-    hints = typing.get_type_hints(cls)
-    docs = field_docs(cls)
     if prog is None:
         module = cls.__module__
         if module == "__main__":  # run as python -m train.x: the module's own name
             spec = getattr(sys.modules["__main__"], "__spec__", None)
             module = spec.name if spec is not None else None
         prog = f"python -m {module}" if module else None
+    return cls(**vars(_parser(cls, prog, description).parse_args(argv)))
+
+
+def given_fields(cls: type, argv: list[str] | None = None) -> frozenset[str]:
+    """The fields of ``cls`` that ``argv`` sets explicitly (to any value, its default too):
+    for options whose derived default must follow what the user set, not what it equals."""
+    parser = _parser(cls, None, None, argparse.SUPPRESS)
+    return frozenset(vars(parser.parse_args(argv)))
+
+
+def _parser(cls: type, prog: str | None, description: str | None,
+            default: Any = None) -> argparse.ArgumentParser:
+    """:func:`parse_args`' parser of ``cls`` (``default``: every option's default instead of
+    its field's, e.g. ``argparse.SUPPRESS``)."""
+    hints = typing.get_type_hints(cls)
+    docs = field_docs(cls)
     parser = argparse.ArgumentParser(prog=prog,
                                      description=description or (cls.__doc__ or "").strip(),
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -79,13 +93,14 @@ def parse_args(cls: type, argv: list[str] | None = None, description: str | None
         conv, is_bool = _converter(hints[f.name])
         flag = "--" + f.name.replace("_", "-")
         help_ = docs.get(f.name, " ")
+        value = f.default if default is None else default
         if is_bool:
             parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
-                                default=f.default, help=help_)
+                                default=value, help=help_)
         else:
-            parser.add_argument(flag, dest=f.name, type=conv, default=f.default, help=help_,
+            parser.add_argument(flag, dest=f.name, type=conv, default=value, help=help_,
                                 metavar=f.name.upper())
-    return cls(**vars(parser.parse_args(argv)))
+    return parser
 
 
 # ---------------------------------------------------------------------------------------------

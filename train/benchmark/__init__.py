@@ -225,6 +225,7 @@ from typing import Any
 import numpy as np
 
 from swarm_marl.scenarios import get_scenario
+from train.cli import given_fields
 from train.common import atomic_write_json, parse_args
 
 # every name imported from the modules below is also the package's: the tests, the scripts and
@@ -459,7 +460,7 @@ def _task(kind: str, item: Any, args: Args, out: Path, work: bool = True) -> Any
 
 def main(argv: list[str] | None = None) -> dict:
     args = _resolve(parse_args(Args, argv, description=__doc__.split("\n\n")[0],
-                               prog="python -m train.benchmark"))
+                               prog="python -m train.benchmark"), given_fields(Args, argv))
 
     # seeding block: every run seeds itself (BenchMARL: seed_everything(seed); SB3: seed=seed;
     # evaluation: env.reset(seed=1000 + i)), in this process or in a worker alike; torch

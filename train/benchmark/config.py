@@ -199,12 +199,14 @@ TRAIN_KEYS = ("frames", "n_agents", "max_cycles", "n_envs", "frames_per_batch", 
 # ---------------------------------------------------------------------------------------------
 # options
 # ---------------------------------------------------------------------------------------------
-def _resolve(args: Args) -> Args:
-    """Apply --quick to the options left at their defaults; validate the lists."""
+def _resolve(args: Args, given: frozenset[str] | None = None) -> Args:
+    """Apply --quick to the options not set (``given``: the fields the command line set, to
+    any value; None: those equal to their defaults count as not set); validate the lists."""
     if args.quick:
         defaults = Args()
-        args = dataclasses.replace(args, **{k: v for k, v in QUICK.items()
-                                            if getattr(args, k) == getattr(defaults, k)})
+        args = dataclasses.replace(args, **{
+            k: v for k, v in QUICK.items()
+            if (k not in given if given is not None else getattr(args, k) == getattr(defaults, k))})
     for name, allowed in (("scenarios", SCENARIOS), ("algorithms", ALGORITHMS), ("models", MODELS)):
         bad = [x for x in _list(getattr(args, name)) if x not in allowed]
         if bad or not _list(getattr(args, name)):
