@@ -4,7 +4,9 @@ MASAC with an MLP or a GNN policy at the card's settings), one training run
 PettingZoo env (:class:`BenchmarlPolicy`) and loaded back from its weights, and the marl-eval
 files merged (:func:`_merge_marl_eval`); MASAC's entropy weight and target-network update are
 set in one place (:func:`_masac` and the experiment config, from the ``Args`` fields
-``sac_alpha_init`` and ``sac_tau``; docs/tuning.md).
+``sac_alpha_init`` and ``sac_tau``; docs/tuning.md), and MAPPO/IPPO's SB3 details (orthogonal
+init, state-independent log-std: train.benchmarl_ppo; Adam ε) from ``ppo_orthogonal_init``,
+``ppo_state_independent_std`` and ``adam_eps``.
 BenchMARL and torch are imported inside the functions."""
 
 from __future__ import annotations
@@ -92,8 +94,11 @@ def _experiment(algorithm: str, model: str, scenario: str, task_kwargs: dict, se
 
         algorithm_config = from_benchmarl(
             algorithm_config, lmbda=args.ppo_lambda, use_tanh_normal=bool(args.ppo_tanh_normal),
-            normalize_advantage=bool(args.ppo_normalize_advantage))
+            normalize_advantage=bool(args.ppo_normalize_advantage),
+            orthogonal_init=bool(args.ppo_orthogonal_init),
+            state_independent_std=bool(args.ppo_state_independent_std))
         cfg.clip_grad_val = args.ppo_clip_grad
+        cfg.adam_eps = float(args.adam_eps)
     else:
         algorithm_config = _masac(algorithm_config, args)
         cfg.polyak_tau = float(args.sac_tau)

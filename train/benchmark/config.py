@@ -133,6 +133,15 @@ class Args:
     ppo_tanh_normal: bool = True
     """MAPPO/IPPO squash the Gaussian into the action bounds (BenchMARL's default); off: a plain
     Gaussian whose out-of-range actions the env clips (and the evaluation too)"""
+    ppo_orthogonal_init: bool = False
+    """MAPPO/IPPO start from SB3's orthogonal init (gain √2 on hidden layers, 0.01 on the
+    policy's output, 1 on the critic's, biases 0; train.benchmarl_ppo); off: PyTorch's default
+    init, as BenchMARL"""
+    ppo_state_independent_std: bool = False
+    """MAPPO/IPPO's Gaussian scale is exp(log_std), one learned parameter per action entry
+    initialised at 0 (SB3's); off: BenchMARL's scale from the policy's output (biased softplus)"""
+    adam_eps: float = 1e-6
+    """MAPPO/IPPO's Adam ε (BenchMARL's 1e-6; SB3's is 1e-5); MASAC keeps BenchMARL's"""
     sac_steps: int = 70
     """MASAC gradient steps per iteration (off_policy_n_optimizer_steps)"""
     sac_batch: int = 256
@@ -189,6 +198,10 @@ JAX_CARD_OPTIONS = ("--scenario", "--algorithm", "--seeds", "--total-agent-steps
 #: MASAC's options that BenchMARL fixes by default (alpha_init, polyak_tau): a MASAC run's
 #: training fingerprint records them only where --sac-alpha-init / --sac-tau leave these
 MASAC_DEFAULTS = {"sac_alpha_init": 1.0, "sac_tau": 0.005}
+#: MAPPO/IPPO's options added after runs were trained with BenchMARL's values: a MAPPO/IPPO
+#: run's training fingerprint records them only where the options leave these
+PPO_DEFAULTS = {"ppo_orthogonal_init": False, "ppo_state_independent_std": False,
+                "adam_eps": 1e-6}
 TRAIN_KEYS = ("frames", "n_agents", "max_cycles", "n_envs", "frames_per_batch", "curve_points",
               "curve_episodes", "lr", "mlp_cells", "gnn_head", "ppo_epochs", "ppo_minibatch",
               "ppo_lambda", "ppo_normalize_advantage", "ppo_clip_grad", "ppo_tanh_normal",
@@ -229,6 +242,8 @@ def _resolve(args: Args, given: frozenset[str] | None = None) -> Args:
 
         for algo in JAX_ALGORITHMS:
             check_args(jax_args(args, SCENARIOS[0], algo, [0], "."))
+    if not args.adam_eps > 0:  # also NaN
+        raise ValueError(f"--adam-eps must be > 0, got {args.adam_eps}")
     if args.max_cycles is not None and args.max_cycles < 1:
         raise ValueError(f"--max-cycles must be >= 1, got {args.max_cycles}")
     if args.scenario_version is not None:
@@ -349,10 +364,12 @@ def _fingerprints(args: Args, job: dict) -> tuple[dict, dict]:
     else:
         for k in ("sb3_num_swarms", "sb3_n_steps", "sb3_batch_size", "sb3_n_epochs"):
             train.pop(k)
-    if job["algorithm"] == "masac":  # recorded where they leave BenchMARL's values, so runs
-        for k, default in MASAC_DEFAULTS.items():  # trained before the options keep their fp
-            if getattr(args, k) != default:
-                train[k] = getattr(args, k)
+    # recorded where they leave BenchMARL's values, so runs trained before the options keep
+    # their fingerprints
+    defaults = {"masac": MASAC_DEFAULTS, "mappo": PPO_DEFAULTS, "ippo": PPO_DEFAULTS}
+    for k, default in defaults.get(job["algorithm"], {}).items():
+        if getattr(args, k) != default:
+            train[k] = getattr(args, k)
     return train, ev
 
 
