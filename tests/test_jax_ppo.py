@@ -36,6 +36,21 @@ def params_of(run_dir: Path) -> dict[str, np.ndarray]:
         return {k: z[k] for k in z.files}
 
 
+def actor_tree(arrays: dict[str, np.ndarray]) -> dict:
+    """The flax parameter tree of the actor from a saved ``params.npz``'s arrays."""
+    import jax.numpy as jnp
+
+    tree: dict = {"params": {}}
+    for key, v in arrays.items():
+        if key.startswith("actor/"):
+            *path, leaf = key.split("/")[1:]
+            node = tree["params"]
+            for name in path:
+                node = node.setdefault(name, {})
+            node[leaf] = jnp.asarray(v)
+    return tree
+
+
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     out = tmp_path_factory.mktemp("jax_runs")
@@ -276,19 +291,106 @@ def test_deepsets_ignores_slot_order_and_empty_slots_and_loads_in_numpy(tmp_path
     other[pos.start] += 0.5  # a filled slot moved: the action does
     assert np.abs(np.asarray(fns["actor"].apply(params, jnp.asarray(other))) - a).max() > 1e-6
     # numpy forward == flax forward, on the saved parameters
-    z = params_of(run)
-    tree = {"params": {}}
-    for key, v in z.items():
-        if key.startswith("actor/"):
-            *path, leaf = key.split("/")[1:]
-            node = tree["params"]
-            for name in path:
-                node = node.setdefault(name, {})
-            node[leaf] = jnp.asarray(v)
+    tree = actor_tree(params_of(run))
     batch = rng.normal(size=(5, 4, fns["obs_dim"])).astype(np.float32)
     batch[..., mask] = rng.integers(0, 2, size=(5, 4, 3))
     mean = np.asarray(fns["actor"].apply(tree, jnp.asarray(batch)))
     np.testing.assert_allclose(pol(batch), np.clip(mean, -1, 1), rtol=1e-5, atol=1e-6)
+
+
+def _rotate(obs: np.ndarray, layout, rot: np.ndarray) -> np.ndarray:
+    """``obs`` with every world-frame vector field (``ObsField.vector``) turned by ``rot``."""
+    out = obs.copy()
+    for f in layout.fields:
+        if f.vector:
+            sl = layout.slices[f.name]
+            v = obs[..., sl].reshape(obs.shape[:-1] + (-1, 2))
+            out[..., sl] = (v @ rot.T).reshape(obs.shape[:-1] + (-1,))
+    return out
+
+
+def test_vector_groups_rotate_world_vectors_only():
+    import swarm_marl
+
+    lay = swarm_marl.parallel_env("path_following", n_agents=10, max_neighbors=9).observation_layout
+    g = jax_policy.vector_groups(lay, 2)
+    vec = {f.name for f in lay.fields if f.vector}
+    # path_error is (along-track, cross-track) of the path's frame: a scalar pair, not rotated
+    assert vec == {"velocity", "guidance_velocity", "neighbor_rel_pos", "neighbor_rel_vel"}
+    sl = lay.slices
+    np.testing.assert_array_equal(g.own_vec, [np.arange(sl["velocity"].start, sl["velocity"].stop),
+                                              np.arange(sl["guidance_velocity"].start,
+                                                        sl["guidance_velocity"].stop)])
+    assert set(g.own_scalar.tolist()) == set(range(sl["path_error"].start, sl["path_error"].stop)) \
+        | {sl["neighbor_count"].start}
+    assert g.slot_vec[0].shape == (2, 9, 2) and g.slot_scalar[0].shape == (9, 0)
+    np.testing.assert_array_equal(g.slot_vec[0][1, 3], [sl["neighbor_rel_vel"].start + 6,
+                                                        sl["neighbor_rel_vel"].start + 7])
+    used = np.concatenate([g.own_vec.ravel(), g.own_scalar, *(v.ravel() for v in g.slot_vec),
+                           *g.masks])
+    assert sorted(used.tolist()) == list(range(lay.size))
+    # with the unicycle's body frame nothing is a world-frame vector
+    body = swarm_marl.parallel_env("aggregation", dynamics="unicycle", body_frame=True)
+    assert not any(f.vector for f in body.observation_layout.fields)
+
+
+@pytest.mark.parametrize("scenario", ["aggregation", "obstacles"])
+def test_equivariant_policy_turns_with_the_scene_and_loads_in_numpy(tmp_path, scenario):
+    """``--model equivariant``: rotating or reflecting every world-frame vector of the
+    observation rotates the action the same way; the slots' order and the empty slots do not
+    matter; train.evaluate's numpy forward pass equals the flax one."""
+    import jax
+    import jax.numpy as jnp
+
+    results = jax_ppo.main(tiny(tmp_path, "--scenario", scenario, "--seeds", "0-0",
+                                "--model", "equivariant", "--encoder", "8,8",
+                                "--eval-episodes", "1"))
+    run = tmp_path / f"{scenario}__jax_ippo_equivariant__0"
+    assert results[0]["label"] == "jax_ippo/equivariant"
+    pol = jax_policy.load(run)
+    assert pol.model == "equivariant"
+    tree = actor_tree(params_of(run))
+    args = jax_ppo.Args(scenario=scenario, n_agents=4, max_cycles=20, env_kwargs=json.dumps(ENV),
+                        hidden="16,16", model="equivariant", encoder="8,8")
+    env = jax_ppo.make_env(args)
+    fns = jax_ppo.make_train(args, env)
+    # random weights too: the trained ones moved little in 4 updates
+    for params in (tree, fns["init"](jax.random.PRNGKey(3)).params["actor"]):
+        lay = env.observation_layout
+        rng = np.random.default_rng(0)
+        o = rng.normal(size=(6, fns["obs_dim"])).astype(np.float32)
+        mask = lay.slices["neighbor_mask"]
+        o[:, mask] = [1, 1, 0]
+
+        def mean(x, params=params):
+            return np.asarray(fns["actor"].apply(params, jnp.asarray(x)))
+
+        a = mean(o)
+        assert np.abs(a).max() > 1e-4
+        t = 0.7
+        for rot in (np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]]),
+                    np.array([[1.0, 0.0], [0.0, -1.0]])):
+            np.testing.assert_allclose(mean(_rotate(o, lay, rot)), a @ rot.T, rtol=1e-4,
+                                       atol=1e-6)
+        swapped, emptied = o.copy(), o.copy()
+        for name in ("neighbor_rel_pos", "neighbor_rel_vel"):
+            sl = lay.slices[name]
+            swapped[:, sl] = o[:, sl].reshape(6, 3, 2)[:, [1, 0, 2]].reshape(6, 6)
+        emptied[:, lay.slices["neighbor_rel_pos"].start + 4] = 7.0
+        np.testing.assert_allclose(mean(swapped), a, rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(mean(emptied), a, rtol=1e-4, atol=1e-6)
+        moved = o.copy()
+        moved[:, lay.slices["neighbor_rel_pos"].start] += 0.5
+        assert np.abs(mean(moved) - a).max() > 1e-6
+    batch = rng.normal(size=(5, 4, fns["obs_dim"])).astype(np.float32)
+    np.testing.assert_allclose(pol(batch), np.clip(np.asarray(fns["actor"].apply(
+        tree, jnp.asarray(batch))), -1, 1), rtol=1e-4, atol=1e-6)
+
+
+def test_equivariant_needs_world_frame_velocities(tmp_path):
+    with pytest.raises(ValueError, match="--model equivariant needs single-integrator"):
+        jax_ppo.main(tiny(tmp_path, "--model", "equivariant", "--env-kwargs",
+                          json.dumps({**ENV, "dynamics": "unicycle"})))
 
 
 def test_deepsets_needs_slots(tmp_path):

@@ -4,8 +4,9 @@
 builds :class:`JaxPolicy` from the saved weights and acts with the deterministic action: the
 mean of the Gaussian, clipped into the action bounds the policy was trained with. The forward
 pass is plain numpy (no JAX needed to evaluate), the same layers as the trainer's flax modules
-(tested against them): ``--model mlp``'s dense layers, or ``--model deepsets``'s per-slot encoder,
-masked sum over slots and dense head (:func:`slot_groups` splits the observation for both).
+(tested against them): ``--model mlp``'s dense layers, ``--model deepsets``'s per-slot encoder,
+masked sum over slots and dense head (:func:`slot_groups` splits the observation for both), or
+``--model equivariant``'s weighted sum of the observation's vectors (:func:`vector_groups`).
 """
 
 from __future__ import annotations
@@ -16,8 +17,9 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
-__all__ = ["JaxPolicy", "SlotGroups", "deepsets_forward", "load", "mlp_forward", "params_path",
-           "policy_label", "slot_groups"]
+__all__ = ["JaxPolicy", "SlotGroups", "VectorGroups", "deepsets_forward", "equivariant_combine",
+           "equivariant_forward", "equivariant_inputs", "load", "mlp_forward", "params_path",
+           "policy_label", "slot_groups", "vector_groups"]
 
 PARAMS_FILE = "params.npz"
 
@@ -72,6 +74,40 @@ class SlotGroups(NamedTuple):
     masks: tuple[np.ndarray, ...]
 
 
+def _groups(layout) -> list[tuple[object, list]]:
+    """``[(mask field, member fields)]`` of the layout's slot groups (see :func:`slot_groups`)."""
+    fields = list(layout.fields)
+    out = []
+    for f in fields:
+        if not (f.name.endswith("_mask") and len(f.shape) == 1):
+            continue
+        k, stem = f.shape[0], f.name[:-len("_mask")]
+        members = [g for g in fields if g.name != f.name and g.name.startswith(stem)
+                   and g.shape and g.shape[0] == k
+                   and (len(g.shape) == 2 or (len(g.shape) == 1 and k > 1))]
+        if members:
+            out.append((f, members))
+    if not out:
+        raise ValueError("the observation has no slot group (a '<stem>_mask' field of shape (K,) "
+                         "with fields '<stem>...' of K slots): --model deepsets and equivariant "
+                         "need one; use --model mlp")
+    return out
+
+
+def _idx(layout, name: str) -> np.ndarray:
+    sl = layout.slices[name]
+    return np.arange(sl.start, sl.stop, dtype=np.int64)
+
+
+def _own_fields(layout, groups) -> list:
+    used = {f.name for m, members in groups for f in (m, *members)}
+    return [f for f in layout.fields if f.name not in used]
+
+
+def _concat(parts: list[np.ndarray]) -> np.ndarray:
+    return np.concatenate(parts).astype(np.int64) if parts else np.zeros(0, np.int64)
+
+
 def slot_groups(layout) -> SlotGroups:
     """The observation's slot groups, read from its ``ObservationLayout``.
 
@@ -80,32 +116,141 @@ def slot_groups(layout) -> SlotGroups:
     ``(K,)`` when K > 1): ``neighbor_rel_pos``, ``neighbor_rel_vel`` with ``neighbor_mask``;
     rendezvous' ``messages`` and ``message_weights`` with ``message_mask``. Every other field
     (own velocity, counts, goal or path features) is the robot's own."""
-    fields = list(layout.fields)
-    used: set[str] = set()
-    slots, masks = [], []
-    for f in fields:
-        if not (f.name.endswith("_mask") and len(f.shape) == 1):
-            continue
-        k, stem = f.shape[0], f.name[:-len("_mask")]
-        members = [g for g in fields if g.name != f.name and g.name.startswith(stem)
-                   and g.shape and g.shape[0] == k
-                   and (len(g.shape) == 2 or (len(g.shape) == 1 and k > 1))]
-        if not members:
-            continue
-        cols = [np.arange(layout.slices[g.name].start, layout.slices[g.name].stop).reshape(k, -1)
-                for g in members]
-        sl = layout.slices[f.name]
-        slots.append(np.concatenate(cols, axis=1))
-        masks.append(np.arange(sl.start, sl.stop))
-        used.update([f.name, *(g.name for g in members)])
-    if not slots:
-        raise ValueError("the observation has no slot group (a '<stem>_mask' field of shape (K,) "
-                         "with fields '<stem>...' of K slots): --model deepsets needs one; use "
-                         "--model mlp")
-    own = np.concatenate([np.arange(layout.slices[f.name].start, layout.slices[f.name].stop)
-                          for f in fields if f.name not in used] or [np.zeros(0, int)])
-    return SlotGroups(own.astype(np.int64), tuple(x.astype(np.int64) for x in slots),
-                      tuple(m.astype(np.int64) for m in masks))
+    groups = _groups(layout)
+    slots = [np.concatenate([_idx(layout, g.name).reshape(m.shape[0], -1) for g in members],
+                            axis=1) for m, members in groups]
+    own = _concat([_idx(layout, f.name) for f in _own_fields(layout, groups)])
+    return SlotGroups(own, tuple(x.astype(np.int64) for x in slots),
+                      tuple(_idx(layout, m.name) for m, _ in groups))
+
+
+class VectorGroups(NamedTuple):
+    """Index arrays into the flat observation for ``--model equivariant``.
+
+    The vectors are the layout's fields marked ``vector`` (world-frame vectors of d entries,
+    ``ObsField.vector``); everything else is a scalar feature.
+
+    Attributes:
+        own_vec: ``(V, d)`` the robot's own vectors (velocity, goal direction, ...).
+        own_scalar: ``(S,)`` its own scalar features (counts, distances, path-frame values).
+        slot_vec: per slot group, ``(W, K, d)``: the vectors of slot k (a neighbour's relative
+            position and velocity).
+        slot_scalar: per group, ``(K, F)``: the slot's scalar features (may be F = 0).
+        masks: per group, ``(K,)``: slot k's fill flag.
+    """
+
+    own_vec: np.ndarray
+    own_scalar: np.ndarray
+    slot_vec: tuple[np.ndarray, ...]
+    slot_scalar: tuple[np.ndarray, ...]
+    masks: tuple[np.ndarray, ...]
+
+
+def vector_groups(layout, dim: int) -> VectorGroups:
+    """The observation split into vectors and scalars for ``--model equivariant`` (the slot
+    groups of :func:`slot_groups`; the fields with ``vector`` set must have ``dim`` entries per
+    row)."""
+    groups = _groups(layout)
+
+    def is_vec(f) -> bool:
+        if getattr(f, "vector", False) and f.shape[-1] != dim:
+            raise ValueError(f"observation field {f.name!r} is marked vector but its rows have "
+                             f"{f.shape[-1]} entries, not dim = {dim}")
+        return bool(getattr(f, "vector", False))
+
+    own = _own_fields(layout, groups)
+    own_vec = [_idx(layout, f.name).reshape(-1, dim) for f in own if is_vec(f)]
+    slot_vec, slot_scalar = [], []
+    for m, members in groups:
+        k = m.shape[0]
+        slot_vec.append(np.stack([_idx(layout, f.name).reshape(k, dim) for f in members
+                                  if is_vec(f)]).astype(np.int64)
+                        if any(is_vec(f) for f in members) else np.zeros((0, k, dim), np.int64))
+        scal = [_idx(layout, f.name).reshape(k, -1) for f in members if not is_vec(f)]
+        slot_scalar.append(np.concatenate(scal, axis=1).astype(np.int64) if scal
+                           else np.zeros((k, 0), np.int64))
+    if not own_vec and not any(v.shape[0] for v in slot_vec):
+        raise ValueError("the observation has no world-frame vector field (ObsField.vector): "
+                         "--model equivariant has nothing to rotate; use --model deepsets")
+    return VectorGroups(np.concatenate(own_vec).astype(np.int64) if own_vec
+                        else np.zeros((0, dim), np.int64),
+                        _concat([_idx(layout, f.name) for f in own if not is_vec(f)]),
+                        tuple(slot_vec), tuple(slot_scalar),
+                        tuple(_idx(layout, m.name) for m, _ in groups))
+
+
+def _pair_dots(xp, a, b=None):
+    """Dot products over the last axis: of every pair i < j of ``a``'s vectors (axis -2), or of
+    every vector of ``a`` with every vector of ``b``; flattened on the last axis."""
+    if b is None:
+        n = a.shape[-2]
+        i, j = np.triu_indices(n, 1)
+        return (a[..., i, :] * a[..., j, :]).sum(-1)
+    d = (a[..., :, None, :] * b[..., None, :, :]).sum(-1)
+    return d.reshape(d.shape[:-2] + (a.shape[-2] * b.shape[-2],))
+
+
+def equivariant_inputs(xp, groups: VectorGroups, x):
+    """The rotation-invariant features and the vectors of ``--model equivariant``, computed the
+    same way by numpy (``xp=np``) and by jax.numpy: ``(own_inv, [slot_inv], own_vec,
+    [slot_vec], [mask])`` with ``own_inv (..., I)``, ``slot_inv (..., K, J)``, ``own_vec (..., V,
+    d)``, ``slot_vec (..., K, W, d)``, ``mask (..., K)``.
+
+    Invariants: the scalars, the length of every vector, the dot product of every pair of the
+    robot's vectors, of every pair of a slot's vectors, and of a slot's vectors with the
+    robot's."""
+    own_vec = x[..., groups.own_vec]
+    own_inv = xp.concatenate([x[..., groups.own_scalar], xp.sqrt((own_vec ** 2).sum(-1)),
+                              _pair_dots(xp, own_vec)], axis=-1)
+    slot_inv, slot_vec, masks = [], [], []
+    for vec_idx, sc_idx, m_idx in zip(groups.slot_vec, groups.slot_scalar, groups.masks):
+        v = xp.moveaxis(x[..., vec_idx], -3, -2)  # (..., K, W, d)
+        k = m_idx.shape[0]
+        o = xp.broadcast_to(own_vec[..., None, :, :], own_vec.shape[:-2] + (k,) + own_vec.shape[-2:])
+        slot_inv.append(xp.concatenate([x[..., sc_idx], xp.sqrt((v ** 2).sum(-1)),
+                                        _pair_dots(xp, v), _pair_dots(xp, v, o)], axis=-1))
+        slot_vec.append(v)
+        masks.append(x[..., m_idx])
+    return own_inv, slot_inv, own_vec, slot_vec, masks
+
+
+def equivariant_combine(xp, own_coef, slot_coef, own_vec, slot_vec, masks):
+    """The action mean: ``Σ_f γ_f v_f + Σ_groups Σ_k m_k Σ_f α_kf p_kf / K`` from the robot's
+    coefficients ``own_coef (..., V)`` and each slot's ``slot_coef (..., K, W)``."""
+    out = (own_coef[..., None] * own_vec).sum(-2)
+    for a, v, m in zip(slot_coef, slot_vec, masks):
+        out = out + (m[..., None, None] * a[..., None] * v).sum((-3, -2)) / m.shape[-1]
+    return out
+
+
+def equivariant_forward(encoders, trunk, own_out, pairs, groups: VectorGroups, x,
+                        activation: str = "tanh"):
+    """The ``--model equivariant`` network in numpy (the flax module of train.jax_ppo, tested
+    against it): each slot's invariants through its group's encoder, the codes summed over the
+    filled slots and divided by K (the context); the robot's invariants and the contexts
+    through the ``trunk`` (``activation`` after every layer); a dense ``own_out`` gives one
+    coefficient per own vector; each slot's code with the trunk's output through its group's
+    ``pairs`` layers gives one coefficient per slot vector; the mean is
+    :func:`equivariant_combine` of them. Rotating (or reflecting) every vector of the
+    observation rotates the mean the same way; the order of the slots and what the empty ones
+    hold do not matter."""
+    act = {"tanh": np.tanh, "relu": lambda v: np.maximum(v, 0.0)}[activation]
+    own_inv, slot_inv, own_vec, slot_vec, masks = equivariant_inputs(np, groups, x)
+    codes, parts = [], [own_inv]
+    for layers, h, m in zip(encoders, slot_inv, masks):
+        for w, b in layers:
+            h = act(h @ w + b)
+        codes.append(h)
+        parts.append((h * m[..., None]).sum(-2) / m.shape[-1])
+    z = np.concatenate(parts, axis=-1)
+    for w, b in trunk:
+        z = act(z @ w + b)
+    own_coef = z @ own_out[0] + own_out[1]
+    slot_coef = []
+    for layers, h in zip(pairs, codes):
+        zz = np.broadcast_to(z[..., None, :], h.shape[:-1] + z.shape[-1:])
+        slot_coef.append(mlp_forward(layers, np.concatenate([h, zz], axis=-1), activation))
+    return equivariant_combine(np, own_coef, slot_coef, own_vec, slot_vec, masks)
 
 
 def deepsets_forward(encoders: list[list[tuple[np.ndarray, np.ndarray]]],
@@ -129,7 +274,8 @@ class JaxPolicy:
 
     Attributes:
         path: the ``params.npz`` read.
-        model: ``mlp`` or ``deepsets`` (files written before the option: ``mlp``).
+        model: ``mlp``, ``deepsets`` or ``equivariant`` (files written before the option:
+            ``mlp``).
         algorithm, obs_dim, act_dim, n_agents: what it was trained with.
         low, high: the action bounds the mean is clipped into.
     """
@@ -147,10 +293,26 @@ class JaxPolicy:
             self.encoders = [_layers(arrays, f"actor/encoder_{g}_Dense_")
                              for g in range(len(self.groups.slots))]
             self.layers = _layers(arrays, "actor/head/Dense_")
+        elif self.model == "equivariant":
+            n = int(arrays["meta/groups"])
+            self.vgroups = VectorGroups(
+                arrays["meta/own_vec_idx"], arrays["meta/own_scalar_idx"],
+                tuple(arrays[f"meta/slot_vec_idx_{g}"] for g in range(n)),
+                tuple(arrays[f"meta/slot_scalar_idx_{g}"] for g in range(n)),
+                tuple(arrays[f"meta/mask_idx_{g}"] for g in range(n)))
+            self.encoders = [_layers(arrays, f"actor/encoder_{g}_Dense_") for g in range(n)]
+            self.layers = _layers(arrays, "actor/trunk_Dense_")
+            self.own_out = ((np.asarray(arrays["actor/own_out/kernel"], np.float64),
+                             np.asarray(arrays["actor/own_out/bias"], np.float64))
+                            if "actor/own_out/kernel" in arrays
+                            else (np.zeros((self.layers[-1][1].shape[0], 0)), np.zeros(0)))
+            self.pairs = [_layers(arrays, f"actor/pair_{g}/Dense_")
+                          or [(np.zeros((1, 0)), np.zeros(0))] for g in range(n)]
         else:
             self.layers = _layers(arrays, "actor/Dense_")
         if not self.layers:
-            raise ValueError(f"{self.path}: no actor weights (actor/Dense_* or actor/head/Dense_*)")
+            raise ValueError(f"{self.path}: no actor weights (actor/Dense_*, actor/head/Dense_* or "
+                             "actor/trunk_Dense_*)")
         self.algorithm = str(arrays["meta/algorithm"])
         self.activation = str(arrays["meta/activation"])
         self.obs_dim = int(arrays["meta/obs_dim"])
@@ -165,6 +327,9 @@ class JaxPolicy:
         x = np.asarray(obs, np.float64)
         if self.model == "deepsets":
             mean = deepsets_forward(self.encoders, self.layers, self.groups, x, self.activation)
+        elif self.model == "equivariant":
+            mean = equivariant_forward(self.encoders, self.layers, self.own_out, self.pairs,
+                                       self.vgroups, x, self.activation)
         else:
             mean = mlp_forward(self.layers, x, self.activation)
         return np.clip(mean, self.low, self.high).astype(np.float32)

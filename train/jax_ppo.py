@@ -66,7 +66,7 @@ __all__ = ["ALGORITHMS", "Args", "EXIT_HANG", "Watchdog", "main", "make_train", 
            "train_fingerprint"]
 
 ALGORITHMS = ("ippo", "mappo")
-MODELS = ("mlp", "deepsets")
+MODELS = ("mlp", "deepsets", "equivariant")
 #: exit status when the watchdog names a hang
 EXIT_HANG = 3
 #: first evaluation seed (the card's): evaluation episode i uses seed 1000 + i
@@ -123,9 +123,13 @@ class Args:
     model: str = "mlp"
     """policy network (and IPPO's critic): mlp (dense layers on the flat observation) or
     deepsets (a shared encoder per neighbour slot, a masked sum over the slots, a dense head;
-    swarm_marl scenarios only)"""
+    swarm_marl scenarios only), or equivariant (deepsets on rotation-invariant features whose
+    action is a weighted sum of the observation's world-frame vectors, e.g. Σ_j α_j (x_j - x_i)
+    as the thesis' laws: rotating the scene rotates the action; single-integrator swarm_marl
+    scenarios; IPPO's critic is then deepsets)"""
     encoder: str = "32,32"
-    """hidden layers of deepsets' per-slot encoder (its code is the last layer's width)"""
+    """hidden layers of the per-slot encoder of deepsets and equivariant (its code is the last
+    layer's width)"""
     hidden: str = "64,64"
     """hidden layer sizes of the actor and of the critic"""
     activation: str = "tanh"
@@ -348,20 +352,72 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
             return MLP(self.sizes, self.out, self.out_scale, name="head")(
                 jnp.concatenate(parts, axis=-1))
 
-    if args.model == "deepsets":
-        from train.jax_policy import slot_groups
+    class Equivariant(nn.Module):
+        """``--model equivariant``: the slots' rotation-invariant features (lengths and dot
+        products of the vectors, the scalars; :func:`train.jax_policy.equivariant_inputs`)
+        through one shared encoder per group, pooled as in :class:`DeepSets`; the robot's
+        invariants and the pooled codes through a trunk of ``sizes``; from it one coefficient
+        per own vector, and from each slot's code with the trunk's output one per slot vector;
+        the mean is their weighted sum of the vectors (:func:`~train.jax_policy
+        .equivariant_combine`), so rotating or reflecting the scene rotates the action."""
+
+        sizes: tuple[int, ...]
+        out: int
+        out_scale: float
+
+        @nn.compact
+        def __call__(self, x):
+            from train.jax_policy import equivariant_combine, equivariant_inputs
+
+            own_inv, slot_inv, own_vec, slot_vec, masks = equivariant_inputs(jnp, vgroups, x)
+            codes, parts = [], [own_inv]
+            for g, (h, m) in enumerate(zip(slot_inv, masks)):
+                for j, size in enumerate(encoder):
+                    h = act_fn(nn.Dense(size, kernel_init=nn.initializers.orthogonal(np.sqrt(2)),
+                                        bias_init=nn.initializers.zeros,
+                                        name=f"encoder_{g}_Dense_{j}")(h))
+                codes.append(h)
+                parts.append(jnp.sum(h * m[..., None], axis=-2) / m.shape[-1])
+            z = jnp.concatenate(parts, axis=-1)
+            for i, size in enumerate(self.sizes):
+                z = act_fn(nn.Dense(size, kernel_init=nn.initializers.orthogonal(np.sqrt(2)),
+                                    bias_init=nn.initializers.zeros, name=f"trunk_Dense_{i}")(z))
+            n_own = own_vec.shape[-2]
+            own_coef = (nn.Dense(n_own, kernel_init=nn.initializers.orthogonal(self.out_scale),
+                                 bias_init=nn.initializers.zeros, name="own_out")(z)
+                        if n_own else jnp.zeros(z.shape[:-1] + (0,)))
+            slot_coef = []
+            for g, (h, v) in enumerate(zip(codes, slot_vec)):
+                if not v.shape[-2]:
+                    slot_coef.append(jnp.zeros(h.shape[:-1] + (0,)))
+                    continue
+                zz = jnp.broadcast_to(z[..., None, :], h.shape[:-1] + z.shape[-1:])
+                slot_coef.append(MLP(self.sizes[-1:], v.shape[-2], self.out_scale,
+                                     name=f"pair_{g}")(jnp.concatenate([h, zz], axis=-1)))
+            return equivariant_combine(jnp, own_coef, slot_coef, own_vec, slot_vec, masks)
+
+    groups = vgroups = None
+    net = MLP
+    if args.model in ("deepsets", "equivariant"):
+        from train.jax_policy import slot_groups, vector_groups
 
         layout = getattr(env, "observation_layout", None)
         if layout is None:
-            raise ValueError(f"--model deepsets needs a swarm_marl scenario (its observation "
+            raise ValueError(f"--model {args.model} needs a swarm_marl scenario (its observation "
                              f"layout names the slots); {args.scenario} has none: use --model mlp")
         groups, encoder = slot_groups(layout), _hidden(args.encoder, "--encoder")
         net = DeepSets
-    else:
-        groups, net = None, MLP
-    actor = net(hidden, act_dim, 0.01)
-    # IPPO: V(o_i) per robot (the actor's architecture); MAPPO: an MLP on V(o_1, ..., o_N) ->
-    # one value per robot
+        if args.model == "equivariant":
+            dim = env.params.dim
+            if env.params.dynamics != "single_integrator" or act_dim != dim:
+                raise ValueError("--model equivariant needs single-integrator dynamics (an "
+                                 "action that is a world-frame velocity); "
+                                 f"{args.scenario} has dynamics={env.params.dynamics!r}: use "
+                                 "--model deepsets")
+            vgroups = vector_groups(layout, dim)
+    actor = (Equivariant if vgroups is not None else net)(hidden, act_dim, 0.01)
+    # IPPO: V(o_i) per robot (the actor's architecture; deepsets for equivariant, a value being
+    # invariant); MAPPO: an MLP on V(o_1, ..., o_N) -> one value per robot
     critic = MLP(hidden, n, 1.0) if mappo else net(hidden, 1, 1.0)
 
     def policy(params, obs):
@@ -525,6 +581,7 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
             "values": values, "obs_dim": obs_dim, "act_dim": act_dim, "n_agents": n,
             "action_low": np.asarray(low), "action_high": np.asarray(high),
             "updates_per_chunk": per_chunk, "chunks": chunks, "groups": groups,
+            "vector_groups": vgroups,
             "agent_steps_per_update": E * T * n}
 
 
@@ -799,6 +856,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
         meta.update({"own_idx": g.own, "groups": len(g.slots),
                      **{f"slot_idx_{i}": x for i, x in enumerate(g.slots)},
                      **{f"mask_idx_{i}": x for i, x in enumerate(g.masks)}})
+    if fns["vector_groups"] is not None:
+        v = fns["vector_groups"]
+        meta.update({"own_vec_idx": v.own_vec, "own_scalar_idx": v.own_scalar,
+                     **{f"slot_vec_idx_{i}": x for i, x in enumerate(v.slot_vec)},
+                     **{f"slot_scalar_idx_{i}": x for i, x in enumerate(v.slot_scalar)}})
     curve = {k: np.concatenate([h[k] for h in history], axis=-1).reshape(len(padded), -1)
              for k in history[0]}
     updates = curve["episode_return"].shape[-1]

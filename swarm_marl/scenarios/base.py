@@ -373,6 +373,10 @@ class ObsField:
     low: float
     high: float
     doc: str = ""
+    vector: bool = False
+    """each ``(d,)`` row is a vector in the world frame (it rotates with the frame and ignores
+    where the origin is, as ``x_j - x_i`` or a velocity): what ``train.jax_ppo --model
+    equivariant`` rotates; False for scalars, one-hots, path-frame or body-frame values"""
 
     @property
     def size(self) -> int:
@@ -568,7 +572,9 @@ class Scenario:
         """Common fields (own velocity, neighbour count, neighbour slots) around the extras."""
         p = self.params
         d, k, r, v = p.dim, p.max_neighbors, p.visibility_radius, p.max_speed
-        own = [ObsField("velocity", (d,), -v, v, "own velocity applied in the last step")]
+        world = self.world_vectors
+        own = [ObsField("velocity", (d,), -v, v, "own velocity applied in the last step",
+                        vector=world)]
         if self.unicycle:
             own.append(ObsField("heading", (2,), -1.0, 1.0,
                                 "(cos θ, sin θ) of the own heading; (1, 0) with body_frame"))
@@ -578,10 +584,18 @@ class Scenario:
             ObsField("neighbor_count", (1,), 0.0, float(max(p.n_agents - 1, 0)),
                      "number of robots within r (all of them, not only the K slots)"),
             ObsField("neighbor_rel_pos", (k, d), -r, r,
-                     "x_j - x_i of the K nearest visible robots, nearest first; 0 in empty slots"),
-            ObsField("neighbor_rel_vel", (k, d), -2 * v, 2 * v, "v_j - v_i for the same slots"),
+                     "x_j - x_i of the K nearest visible robots, nearest first; 0 in empty slots",
+                     vector=world),
+            ObsField("neighbor_rel_vel", (k, d), -2 * v, 2 * v, "v_j - v_i for the same slots",
+                     vector=world),
             ObsField("neighbor_mask", (k,), 0.0, 1.0, "1 for a filled slot, 0 for an empty one"),
         ]
+
+    @property
+    def world_vectors(self) -> bool:
+        """Whether the observation's vectors are in the world frame (``ObsField.vector``): all
+        but with the unicycle's ``body_frame``, where they turn with the robot."""
+        return not (self.unicycle and self.params.body_frame)
 
     def extra_fields(self) -> list[ObsField]:
         """Scenario-specific observation fields (placed after ``velocity``)."""

@@ -642,21 +642,24 @@ class Obstacles(Scenario):
     def extra_fields(self) -> list[ObsField]:
         p = self.params
         d, ro, k = p.dim, p.obstacle_range, p.max_obstacle_points
+        world = self.world_vectors
         if k == 1:  # the v0 layout
             points = [
                 ObsField("obstacle_rel_pos", (d,), -ro, ro,
-                         "v_i - x_i, closest obstacle boundary point within r_o (else 0)"),
+                         "v_i - x_i, closest obstacle boundary point within r_o (else 0)",
+                         vector=world),
                 ObsField("obstacle_mask", (1,), 0.0, 1.0, "1 when an obstacle is within r_o"),
             ]
         else:
             points = [
                 ObsField("obstacle_rel_pos", (k, d), -ro, ro,
                          "p - x_i, closest boundary point of each obstacle within r_o, nearest "
-                         "first (else 0)"),
+                         "first (else 0)", vector=world),
                 ObsField("obstacle_mask", (k,), 0.0, 1.0, "1 for a filled obstacle slot"),
             ]
         return points + [
-            ObsField("goal_direction", (d,), -1.0, 1.0, "unit vector from the robot to the goal"),
+            ObsField("goal_direction", (d,), -1.0, 1.0, "unit vector from the robot to the goal",
+                     vector=world),
             ObsField("goal_distance", (1,), 0.0, p.goal_distance_clip,
                      "distance to the goal centre, clipped"),
         ]

@@ -373,14 +373,17 @@ class PathFollowing(Scenario):
     def extra_fields(self) -> list[ObsField]:
         p = self.params
         U, E, ro = p.guidance_speed, p.path_error_clip, p.obstacle_range
+        world = self.world_vectors
         out = [
-            ObsField("guidance_velocity", (2,), -U, U, "u_g = U [cos psi_hat, sin psi_hat]"),
+            ObsField("guidance_velocity", (2,), -U, U, "u_g = U [cos psi_hat, sin psi_hat]",
+                     vector=world),
             ObsField("path_error", (2,), -E, E, "(s1, y1) of the barycenter, clipped"),
         ]
         if p.path_obstacle is not None:
             out += [
                 ObsField("obstacle_rel_pos", (2,), -ro, ro,
-                         "v_i - x_i, closest obstacle boundary point within r_o (else 0)"),
+                         "v_i - x_i, closest obstacle boundary point within r_o (else 0)",
+                         vector=world),
                 ObsField("obstacle_mask", (1,), 0.0, 1.0, "1 when an obstacle is within r_o"),
             ]
         return out
