@@ -127,3 +127,24 @@ def test_options_build_the_policy_the_evaluation_loads(tmp_path):
                                 _train_kwargs(args, "aggregation"), exp.policy.state_dict(), args)
     module = policy.module(args.n_agents)
     assert any(k.endswith("log_std") for k in module.state_dict())
+
+
+def test_process_batch_keeps_the_loss_entries_and_their_values(tmp_path):
+    """The buffer gets only what the PPO loss reads, with BenchMARL's values (GAE included)."""
+    from benchmarl.algorithms import mappo as _mappo
+
+    from train.benchmarl_ppo import loss_keys
+
+    exp = _build(tmp_path)
+    batch = next(iter(exp.collector)).exclude(*exp._get_excluded_keys("agents"))
+    ours = exp.algorithm.process_batch("agents", batch.clone())
+    theirs = _mappo.Mappo.process_batch(exp.algorithm, "agents", batch.clone())
+    keys = loss_keys(exp.losses["agents"])
+    assert set(ours.keys(True, True)) == set(keys) and len(keys) < len(list(theirs.keys(True, True)))
+    assert all(torch.equal(ours[k], theirs[k]) for k in keys)
+    exp.collector.shutdown()
+
+
+def test_adam_takes_its_multi_tensor_step(tmp_path):
+    exp = _build(tmp_path)
+    assert all(g["foreach"] for o in exp.optimizers["agents"].values() for g in o.param_groups)

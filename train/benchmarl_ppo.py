@@ -96,6 +96,16 @@ class StateIndependentScale(nn.Module):
         return loc, self.log_std.exp().expand_as(loc)
 
 
+def loss_keys(loss) -> list:
+    """The entries of a batch that torchrl's ``ClipPPOLoss`` ``loss`` reads once the advantage
+    is in it: the actor's and the critic's inputs, the action, its log-prob at collection, the
+    advantage, the value target and the value."""
+    keys = [*loss.actor_network.in_keys, *loss.critic_network.in_keys,
+            *(getattr(loss.tensor_keys, k) for k in
+              ("action", "sample_log_prob", "advantage", "value_target", "value"))]
+    return list(dict.fromkeys(keys))
+
+
 class _SB3Options:
     """Mixin: pops the options of this module from the config, sets ``normalize_advantage`` on
     the PPO loss, and applies the init and the scale to the modules BenchMARL builds."""
@@ -132,6 +142,16 @@ class _SB3Options:
         if self.orthogonal_init:
             orthogonal_init_(critic, CRITIC_OUTPUT_GAIN)
         return critic
+
+    def process_batch(self, group, batch):
+        """BenchMARL's (GAE over the batch), then only the entries the loss reads
+        (:func:`loss_keys`): the replay buffer then stores, and every minibatch gathers and the
+        loss clones, 6 entries in place of about 30 (positions, velocities, costs, the next
+        observations, the collection's logits...). The minibatches are the same rows, so
+        training is the same to the bit; a gradient step costs about 1 ms less
+        (docs/tuning.md, fourth pass)."""
+        batch = super().process_batch(group, batch)
+        return batch.select(*loss_keys(self.get_loss_and_updater(group)[0]))
 
 
 class Mappo(_SB3Options, _mappo.Mappo):

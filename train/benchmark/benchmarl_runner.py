@@ -126,8 +126,22 @@ def _experiment(algorithm: str, model: str, scenario: str, task_kwargs: dict, se
     cfg.off_policy_train_batch_size = args.sac_batch
     radius = swarm_marl.parallel_env(scenario, **task_kwargs).params.visibility_radius
     model_cfg = _mlp(args) if model == "mlp" else _gnn(args, radius)
-    return Experiment(task=task, algorithm_config=algorithm_config, model_config=model_cfg,
-                      critic_model_config=_mlp(args), seed=seed, config=cfg)
+    exp = Experiment(task=task, algorithm_config=algorithm_config, model_config=model_cfg,
+                     critic_model_config=_mlp(args), seed=seed, config=cfg)
+    _fast_steps(exp)
+    return exp
+
+
+def _fast_steps(exp) -> None:
+    """Adam's multi-tensor step (``foreach``) for every optimizer of ``exp``: torch picks it by
+    itself only on CUDA, and on CPU its per-parameter loop costs about 0.4 ms of a MAPPO
+    gradient step's two Adam steps; the update is the same to the bit (docs/tuning.md, fourth
+    pass)."""
+    for optimizers in exp.optimizers.values():
+        for optimizer in optimizers.values():
+            for group in optimizer.param_groups:
+                if not group.get("fused"):
+                    group["foreach"] = True
 
 
 class BenchmarlPolicy:
