@@ -129,16 +129,19 @@ def test_options_build_the_policy_the_evaluation_loads(tmp_path):
     assert any(k.endswith("log_std") for k in module.state_dict())
 
 
-def test_process_batch_keeps_the_loss_entries_and_their_values(tmp_path):
+@pytest.mark.parametrize("algorithm", ["mappo", "ippo"])
+def test_process_batch_keeps_the_loss_entries_and_their_values(tmp_path, algorithm):
     """The buffer gets only what the PPO loss reads, with BenchMARL's values (GAE included)."""
+    from benchmarl.algorithms import ippo as _ippo
     from benchmarl.algorithms import mappo as _mappo
 
     from train.benchmarl_ppo import loss_keys
 
-    exp = _build(tmp_path)
+    exp = _build(tmp_path, algorithm)
     batch = next(iter(exp.collector)).exclude(*exp._get_excluded_keys("agents"))
     ours = exp.algorithm.process_batch("agents", batch.clone())
-    theirs = _mappo.Mappo.process_batch(exp.algorithm, "agents", batch.clone())
+    base = {"mappo": _mappo.Mappo, "ippo": _ippo.Ippo}[algorithm]
+    theirs = base.process_batch(exp.algorithm, "agents", batch.clone())
     keys = loss_keys(exp.losses["agents"])
     assert set(ours.keys(True, True)) == set(keys) and len(keys) < len(list(theirs.keys(True, True)))
     assert all(torch.equal(ours[k], theirs[k]) for k in keys)
