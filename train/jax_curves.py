@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from train.jax_ppo import MODELS
+
 __all__ = ["load_runs", "main", "plot"]
 
 
@@ -100,7 +102,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ap.add_argument("--runs", default="results/jax/runs", help="folder of the run folders")
     ap.add_argument("--scenarios", default="aggregation", help="comma list, one panel each")
     ap.add_argument("--algorithm", default="ippo", choices=("ippo", "mappo"))
-    ap.add_argument("--model", default="mlp", choices=("mlp", "deepsets"),
+    ap.add_argument("--model", default="mlp", choices=MODELS,
                     help="train.jax_ppo --model of the runs")
     ap.add_argument("--out", default="docs/assets/jax_ippo_aggregation_curves.png")
     args = ap.parse_args(argv)
