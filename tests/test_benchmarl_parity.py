@@ -26,10 +26,10 @@ from train.benchmarl_ppo import CRITIC_OUTPUT_GAIN, HIDDEN_GAIN, POLICY_OUTPUT_G
 SB3 = dict(ppo_orthogonal_init=True, ppo_state_independent_std=True, adam_eps=1e-5)
 
 
-def _build(tmp_path, algorithm="mappo", **kw):
+def _build(tmp_path, algorithm="mappo", model="mlp", **kw):
     args = _resolve(Args(quick=True, ppo_tanh_normal=False, **kw))
     with br._silent():
-        return br._experiment(algorithm, "mlp", "aggregation", _train_kwargs(args, "aggregation"),
+        return br._experiment(algorithm, model, "aggregation", _train_kwargs(args, "aggregation"),
                               0, args, tmp_path, 1, policy_only=True)
 
 
@@ -129,22 +129,27 @@ def test_options_build_the_policy_the_evaluation_loads(tmp_path):
     assert any(k.endswith("log_std") for k in module.state_dict())
 
 
-@pytest.mark.parametrize("algorithm", ["mappo", "ippo"])
-def test_process_batch_keeps_the_loss_entries_and_their_values(tmp_path, algorithm):
-    """The buffer gets only what the PPO loss reads, with BenchMARL's values (GAE included)."""
+@pytest.mark.parametrize("algorithm, model", [("mappo", "mlp"), ("ippo", "mlp"), ("mappo", "gnn")])
+def test_process_batch_keeps_the_loss_entries_and_their_values(tmp_path, algorithm, model):
+    """The buffer gets only what the PPO loss reads, with BenchMARL's values (GAE included);
+    the GNN's positions too, which only its inner model names."""
     from benchmarl.algorithms import ippo as _ippo
     from benchmarl.algorithms import mappo as _mappo
 
     from train.benchmarl_ppo import loss_keys
 
-    exp = _build(tmp_path, algorithm)
+    exp = _build(tmp_path, algorithm, model)
     batch = next(iter(exp.collector)).exclude(*exp._get_excluded_keys("agents"))
     ours = exp.algorithm.process_batch("agents", batch.clone())
     base = {"mappo": _mappo.Mappo, "ippo": _ippo.Ippo}[algorithm]
     theirs = base.process_batch(exp.algorithm, "agents", batch.clone())
-    keys = loss_keys(exp.losses["agents"])
+    keys = loss_keys(exp.losses["agents"], theirs)
     assert set(ours.keys(True, True)) == set(keys) and len(keys) < len(list(theirs.keys(True, True)))
     assert all(torch.equal(ours[k], theirs[k]) for k in keys)
+    if model == "gnn":
+        assert any(isinstance(k, tuple) and k[-1] == "pos" for k in keys), keys
+        # the loss runs on what the buffer keeps
+        exp.losses["agents"](ours[:8])
     exp.collector.shutdown()
 
 

@@ -96,14 +96,36 @@ class StateIndependentScale(nn.Module):
         return loc, self.log_std.exp().expand_as(loc)
 
 
-def loss_keys(loss) -> list:
-    """The entries of a batch that torchrl's ``ClipPPOLoss`` ``loss`` reads once the advantage
-    is in it: the actor's and the critic's inputs, the action, its log-prob at collection, the
-    advantage, the value target and the value."""
-    keys = [*loss.actor_network.in_keys, *loss.critic_network.in_keys,
+def _input_keys(net: nn.Module) -> tuple[list, set]:
+    """The tensordict entries ``net`` and every module inside it read, and the leaf names that
+    a GNN model looks up by name (its ``position_key`` / ``velocity_key``: the robots'
+    positions and velocities, which no ``in_keys`` lists)."""
+    keys, leaves = list(net.in_keys), set()
+    for m in net.modules():
+        inner = getattr(m, "in_keys", None)
+        if isinstance(inner, (list, tuple)):
+            keys.extend(inner)
+        leaves.update(k for k in (getattr(m, "position_key", None),
+                                  getattr(m, "velocity_key", None)) if k)
+    return keys, leaves
+
+
+def loss_keys(loss, batch) -> list:
+    """The entries of ``batch`` that torchrl's ``ClipPPOLoss`` ``loss`` reads once the
+    advantage is in it: the inputs of the actor and the critic and of every module inside them
+    (a GNN's positions and velocities included), the action, its log-prob at collection, the
+    advantage, the value target and the value; only those ``batch`` holds (the inner modules
+    also name entries they compute themselves, e.g. the Gaussian's ``loc``)."""
+    (actor, a_leaves), (critic, c_leaves) = (_input_keys(loss.actor_network),
+                                             _input_keys(loss.critic_network))
+    have = list(batch.keys(True, True))
+    keys = [*actor, *critic,
             *(getattr(loss.tensor_keys, k) for k in
-              ("action", "sample_log_prob", "advantage", "value_target", "value"))]
-    return list(dict.fromkeys(keys))
+              ("action", "sample_log_prob", "advantage", "value_target", "value")),
+            *(k for k in have if isinstance(k, tuple) and k[0] != "next"
+              and k[-1] in a_leaves | c_leaves)]
+    have = set(have)
+    return [k for k in dict.fromkeys(keys) if k in have]
 
 
 class _SB3Options:
@@ -151,7 +173,7 @@ class _SB3Options:
         training is the same to the bit; a gradient step costs about 1 ms less
         (docs/tuning.md, fourth pass)."""
         batch = super().process_batch(group, batch)
-        return batch.select(*loss_keys(self.get_loss_and_updater(group)[0]))
+        return batch.select(*loss_keys(self.get_loss_and_updater(group)[0], batch))
 
 
 class Mappo(_SB3Options, _mappo.Mappo):
