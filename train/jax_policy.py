@@ -179,7 +179,7 @@ def vector_groups(layout, dim: int) -> VectorGroups:
                         tuple(_idx(layout, m.name) for m, _ in groups))
 
 
-def _pair_dots(xp, a, b=None):
+def _pair_dots(a, b=None):
     """Dot products over the last axis: of every pair i < j of ``a``'s vectors (axis -2), or of
     every vector of ``a`` with every vector of ``b``; flattened on the last axis."""
     if b is None:
@@ -201,14 +201,14 @@ def equivariant_inputs(xp, groups: VectorGroups, x):
     robot's."""
     own_vec = x[..., groups.own_vec]
     own_inv = xp.concatenate([x[..., groups.own_scalar], xp.sqrt((own_vec ** 2).sum(-1)),
-                              _pair_dots(xp, own_vec)], axis=-1)
+                              _pair_dots(own_vec)], axis=-1)
     slot_inv, slot_vec, masks = [], [], []
     for vec_idx, sc_idx, m_idx in zip(groups.slot_vec, groups.slot_scalar, groups.masks):
         v = xp.moveaxis(x[..., vec_idx], -3, -2)  # (..., K, W, d)
         k = m_idx.shape[0]
         o = xp.broadcast_to(own_vec[..., None, :, :], own_vec.shape[:-2] + (k,) + own_vec.shape[-2:])
         slot_inv.append(xp.concatenate([x[..., sc_idx], xp.sqrt((v ** 2).sum(-1)),
-                                        _pair_dots(xp, v), _pair_dots(xp, v, o)], axis=-1))
+                                        _pair_dots(v), _pair_dots(v, o)], axis=-1))
         slot_vec.append(v)
         masks.append(x[..., m_idx])
     return own_inv, slot_inv, own_vec, slot_vec, masks
