@@ -334,7 +334,10 @@ def test_vector_groups_rotate_world_vectors_only():
     assert not any(f.vector for f in body.observation_layout.fields)
 
 
-@pytest.mark.parametrize("scenario", ["aggregation", "obstacles"])
+# obstacles (own vectors beside the slots' and a second slot group) is the slow twin: each
+# parametrization compiles a trainer
+@pytest.mark.parametrize("scenario", ["aggregation", pytest.param("obstacles",
+                                                                  marks=pytest.mark.slow)])
 def test_equivariant_policy_turns_with_the_scene_and_loads_in_numpy(tmp_path, scenario):
     """``--model equivariant``: rotating or reflecting every world-frame vector of the
     observation rotates the action the same way; the slots' order and the empty slots do not
