@@ -223,6 +223,15 @@ def equivariant_combine(xp, own_coef, slot_coef, own_vec, slot_vec, masks):
     return out
 
 
+def _encode_pool(layers, h, mask, activation: str):
+    """One slot group through its encoder (``activation`` after every layer): the codes
+    ``(..., K, C)`` and their sum over the filled slots divided by K ``(..., C)``."""
+    act = {"tanh": np.tanh, "relu": lambda v: np.maximum(v, 0.0)}[activation]
+    for w, b in layers:
+        h = act(h @ w + b)
+    return h, (h * mask[..., None]).sum(-2) / mask.shape[-1]
+
+
 def equivariant_forward(encoders, trunk, own_out, pairs, groups: VectorGroups, x,
                         activation: str = "tanh"):
     """The ``--model equivariant`` network in numpy (the flax module of train.jax_ppo, tested
@@ -238,16 +247,18 @@ def equivariant_forward(encoders, trunk, own_out, pairs, groups: VectorGroups, x
     own_inv, slot_inv, own_vec, slot_vec, masks = equivariant_inputs(np, groups, x)
     codes, parts = [], [own_inv]
     for layers, h, m in zip(encoders, slot_inv, masks):
-        for w, b in layers:
-            h = act(h @ w + b)
-        codes.append(h)
-        parts.append((h * m[..., None]).sum(-2) / m.shape[-1])
+        code, pooled = _encode_pool(layers, h, m, activation)
+        codes.append(code)
+        parts.append(pooled)
     z = np.concatenate(parts, axis=-1)
     for w, b in trunk:
         z = act(z @ w + b)
     own_coef = z @ own_out[0] + own_out[1]
     slot_coef = []
     for layers, h in zip(pairs, codes):
+        if layers is None:  # a group without vectors (e.g. messages) only feeds the context
+            slot_coef.append(np.zeros(h.shape[:-1] + (0,)))
+            continue
         zz = np.broadcast_to(z[..., None, :], h.shape[:-1] + z.shape[-1:])
         slot_coef.append(mlp_forward(layers, np.concatenate([h, zz], axis=-1), activation))
     return equivariant_combine(np, own_coef, slot_coef, own_vec, slot_vec, masks)
@@ -259,13 +270,9 @@ def deepsets_forward(encoders: list[list[tuple[np.ndarray, np.ndarray]]],
     """The ``--model deepsets`` network: each group's slots through its encoder (``activation``
     after every layer), summed over the filled slots and divided by K, concatenated after the
     own features, then the dense ``head``."""
-    act = {"tanh": np.tanh, "relu": lambda v: np.maximum(v, 0.0)}[activation]
     parts = [x[..., groups.own]]
     for layers, idx, mask in zip(encoders, groups.slots, groups.masks):
-        h = x[..., idx]
-        for w, b in layers:
-            h = act(h @ w + b)
-        parts.append((h * x[..., mask][..., None]).sum(-2) / idx.shape[0])
+        parts.append(_encode_pool(layers, x[..., idx], x[..., mask], activation)[1])
     return mlp_forward(head, np.concatenate(parts, axis=-1), activation)
 
 
@@ -306,8 +313,8 @@ class JaxPolicy:
                              np.asarray(arrays["actor/own_out/bias"], np.float64))
                             if "actor/own_out/kernel" in arrays
                             else (np.zeros((self.layers[-1][1].shape[0], 0)), np.zeros(0)))
-            self.pairs = [_layers(arrays, f"actor/pair_{g}/Dense_")
-                          or [(np.zeros((1, 0)), np.zeros(0))] for g in range(n)]
+            # None: a group without vectors, which has no pair network
+            self.pairs = [_layers(arrays, f"actor/pair_{g}/Dense_") or None for g in range(n)]
         else:
             self.layers = _layers(arrays, "actor/Dense_")
         if not self.layers:

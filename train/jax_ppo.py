@@ -328,6 +328,15 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
             return nn.Dense(self.out, kernel_init=nn.initializers.orthogonal(self.out_scale),
                             bias_init=nn.initializers.zeros)(x)
 
+    def encode_pool(h, mask, g: int):
+        """Slot group ``g`` through its shared encoder (``--encoder`` layers; called inside a
+        module's compact call, whose parameters they become): the codes ``(..., K, C)`` and
+        their sum over the filled slots divided by K (:func:`train.jax_policy._encode_pool`)."""
+        for j, size in enumerate(encoder):
+            h = act_fn(nn.Dense(size, kernel_init=nn.initializers.orthogonal(np.sqrt(2)),
+                                bias_init=nn.initializers.zeros, name=f"encoder_{g}_Dense_{j}")(h))
+        return h, jnp.sum(h * mask[..., None], axis=-2) / mask.shape[-1]
+
     class DeepSets(nn.Module):
         """``--model deepsets``: each slot group's slots (e.g. the visible neighbours) through
         one shared encoder per group (``--encoder`` layers), a masked sum over the slots divided
@@ -343,12 +352,7 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
         def __call__(self, x):
             parts = [x[..., groups.own]]
             for g, (idx, mask) in enumerate(zip(groups.slots, groups.masks)):
-                h = x[..., idx]
-                for j, size in enumerate(encoder):
-                    h = act_fn(nn.Dense(size, kernel_init=nn.initializers.orthogonal(np.sqrt(2)),
-                                        bias_init=nn.initializers.zeros,
-                                        name=f"encoder_{g}_Dense_{j}")(h))
-                parts.append(jnp.sum(h * x[..., mask][..., None], axis=-2) / idx.shape[0])
+                parts.append(encode_pool(x[..., idx], x[..., mask], g)[1])
             return MLP(self.sizes, self.out, self.out_scale, name="head")(
                 jnp.concatenate(parts, axis=-1))
 
@@ -372,12 +376,9 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
             own_inv, slot_inv, own_vec, slot_vec, masks = equivariant_inputs(jnp, vgroups, x)
             codes, parts = [], [own_inv]
             for g, (h, m) in enumerate(zip(slot_inv, masks)):
-                for j, size in enumerate(encoder):
-                    h = act_fn(nn.Dense(size, kernel_init=nn.initializers.orthogonal(np.sqrt(2)),
-                                        bias_init=nn.initializers.zeros,
-                                        name=f"encoder_{g}_Dense_{j}")(h))
-                codes.append(h)
-                parts.append(jnp.sum(h * m[..., None], axis=-2) / m.shape[-1])
+                code, pooled = encode_pool(h, m, g)
+                codes.append(code)
+                parts.append(pooled)
             z = jnp.concatenate(parts, axis=-1)
             for i, size in enumerate(self.sizes):
                 z = act_fn(nn.Dense(size, kernel_init=nn.initializers.orthogonal(np.sqrt(2)),
