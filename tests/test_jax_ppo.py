@@ -390,6 +390,56 @@ def test_equivariant_policy_turns_with_the_scene_and_loads_in_numpy(tmp_path, sc
         tree, jnp.asarray(batch))), -1, 1), rtol=1e-4, atol=1e-6)
 
 
+def test_saturate_norm_keeps_the_direction_below_unit_length():
+    """``saturate_norm``: ``u tanh(|u|) / |u|`` in numpy and jax alike, finite (with a finite
+    gradient) at ``u = 0``, and it commutes with rotations."""
+    import jax
+    import jax.numpy as jnp
+
+    u = np.array([[3.0, 0.5], [0.0, 0.0], [1e-9, 0.0], [-0.2, 0.1]])
+    got = jax_policy.saturate_norm(np, u)
+    r = np.linalg.norm(u, axis=-1)
+    np.testing.assert_allclose(np.linalg.norm(got, axis=-1), np.tanh(r), rtol=1e-9, atol=1e-12)
+    # the direction kept: (3, 0.5) stays at 9.5 degrees, where the box clip gives (1, 0.5)
+    np.testing.assert_allclose(got[0] / np.linalg.norm(got[0]), u[0] / r[0], rtol=1e-12)
+    np.testing.assert_array_equal(got[1], [0.0, 0.0])
+    np.testing.assert_allclose(np.asarray(jax_policy.saturate_norm(jnp, jnp.asarray(u, jnp.float32))),
+                               got, rtol=1e-5, atol=1e-7)
+    grad = jax.grad(lambda x: jax_policy.saturate_norm(jnp, x).sum())(jnp.zeros(2))
+    np.testing.assert_allclose(np.asarray(grad), [1.0, 1.0], rtol=1e-5)
+    t = 1.1
+    rot = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+    np.testing.assert_allclose(jax_policy.saturate_norm(np, u @ rot.T), got @ rot.T, atol=1e-12)
+
+
+def test_saturate_mean_is_trained_saved_and_loaded(tmp_path):
+    """``--saturate-mean``: the saved policy acts with the saturated mean of its actor (numpy
+    equal to flax), the option is in the run's fingerprint only when on (a run without it
+    keeps its print), and it is recorded in ``params.npz``."""
+    import jax.numpy as jnp
+
+    jax_ppo.main(tiny(tmp_path, "--seeds", "0-0", "--eval-episodes", "0", "--saturate-mean"))
+    run = tmp_path / "aggregation__jax_ippo_mlp__0"
+    arrays = params_of(run)
+    assert bool(arrays["meta/saturate_mean"])
+    pol = jax_policy.load(run)
+    assert pol.saturate_mean
+    args = jax_ppo.Args(n_agents=4, max_cycles=20, env_kwargs=json.dumps(ENV), hidden="16,16",
+                        saturate_mean=True)
+    fns = jax_ppo.make_train(args, jax_ppo.make_env(args))
+    batch = (5 * np.random.default_rng(1).normal(size=(6, fns["obs_dim"]))).astype(np.float32)
+    raw = np.asarray(fns["actor"].apply(actor_tree(arrays), jnp.asarray(batch)), np.float64)
+    mean = np.asarray(fns["policy"]({"actor": actor_tree(arrays), "log_std": jnp.zeros(2)},
+                                    jnp.asarray(batch))[0])
+    np.testing.assert_allclose(mean, jax_policy.saturate_norm(np, raw), rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(pol(batch), mean, rtol=1e-4, atol=1e-6)
+    assert np.linalg.norm(pol(batch), axis=-1).max() < 1.0
+    off = jax_ppo.train_fingerprint(jax_ppo.Args(), 0)
+    assert "saturate_mean" not in off
+    assert jax_ppo.train_fingerprint(jax_ppo.Args(saturate_mean=True), 0) == {
+        **off, "saturate_mean": True}
+
+
 def test_equivariant_needs_world_frame_velocities(tmp_path):
     with pytest.raises(ValueError, match="--model equivariant needs single-integrator"):
         jax_ppo.main(tiny(tmp_path, "--model", "equivariant", "--env-kwargs",

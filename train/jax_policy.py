@@ -19,7 +19,7 @@ import numpy as np
 
 __all__ = ["JaxPolicy", "SlotGroups", "VectorGroups", "deepsets_forward", "equivariant_combine",
            "equivariant_forward", "equivariant_inputs", "load", "mlp_forward", "params_path",
-           "policy_label", "slot_groups", "vector_groups"]
+           "policy_label", "saturate_norm", "slot_groups", "vector_groups"]
 
 PARAMS_FILE = "params.npz"
 
@@ -214,6 +214,14 @@ def equivariant_inputs(xp, groups: VectorGroups, x):
     return own_inv, slot_inv, own_vec, slot_vec, masks
 
 
+def saturate_norm(xp, u):
+    """``u tanh(|u|) / |u|`` over the last axis (the same in numpy, ``xp=np``, and jax.numpy):
+    the direction kept, the length squashed below 1, smooth and rotation-equivariant
+    (``--saturate-mean`` of train.jax_ppo)."""
+    r = xp.sqrt((u ** 2).sum(-1, keepdims=True) + 1e-12)  # > 0: a finite gradient at u = 0
+    return u * (xp.tanh(r) / r)
+
+
 def equivariant_combine(xp, own_coef, slot_coef, own_vec, slot_vec, masks):
     """The action mean: ``Σ_f γ_f v_f + Σ_groups Σ_k m_k Σ_f α_kf p_kf / K`` from the robot's
     coefficients ``own_coef (..., V)`` and each slot's ``slot_coef (..., K, W)``."""
@@ -325,6 +333,8 @@ class JaxPolicy:
         self.obs_dim = int(arrays["meta/obs_dim"])
         self.act_dim = int(arrays["meta/act_dim"])
         self.n_agents = int(arrays["meta/n_agents"])
+        self.saturate_mean = bool(arrays["meta/saturate_mean"]) if "meta/saturate_mean" in arrays \
+            else False
         self.low = np.asarray(arrays["meta/action_low"], np.float64)
         self.high = np.asarray(arrays["meta/action_high"], np.float64)
         self.label = policy_label(self.path)
@@ -339,6 +349,8 @@ class JaxPolicy:
                                        self.vgroups, x, self.activation)
         else:
             mean = mlp_forward(self.layers, x, self.activation)
+        if self.saturate_mean:
+            mean = saturate_norm(np, mean)
         return np.clip(mean, self.low, self.high).astype(np.float32)
 
     def build(self, env, seed: int) -> Callable[[dict], dict]:

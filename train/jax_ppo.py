@@ -127,6 +127,11 @@ class Args:
     action is a weighted sum of the observation's world-frame vectors, e.g. Σ_j α_j (x_j - x_i)
     as the thesis' laws: rotating the scene rotates the action; single-integrator swarm_marl
     scenarios; IPPO's critic is then deepsets)"""
+    saturate_mean: bool = False
+    """pass the action mean through the norm saturation u tanh(|u|) / |u| (train.jax_policy
+    .saturate_norm): a large command keeps its direction at a length below 1, as the thesis'
+    saturated laws do (Sec. 4.1), where clipping into the action box turns it towards a
+    diagonal"""
     encoder: str = "32,32"
     """hidden layers of the per-slot encoder of deepsets and equivariant (its code is the last
     layer's width)"""
@@ -298,6 +303,8 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
     import jax.numpy as jnp
     import optax
 
+    from train.jax_policy import saturate_norm
+
     agents = list(env.agents)
     n = len(agents)
     space = env.action_space(agents[0])
@@ -423,7 +430,8 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
 
     def policy(params, obs):
         """Mean and log-std of the Gaussian over actions, ``(..., N, A)``."""
-        return actor.apply(params["actor"], obs), params["log_std"]
+        mean = actor.apply(params["actor"], obs)
+        return (saturate_norm(jnp, mean) if args.saturate_mean else mean), params["log_std"]
 
     def values(params, obs):
         """``(..., N)`` values of ``obs`` ``(..., N, D)``."""
@@ -696,6 +704,8 @@ def _fingerprint(args: Args, kw: dict, seed: int) -> dict:
     fp.update(task_kwargs=kw, seed=seed, model=args.model)
     if args.model != "mlp":
         fp["encoder"] = args.encoder
+    if args.saturate_mean:  # absent when off: runs trained before the option keep their print
+        fp["saturate_mean"] = True
     return fp
 
 
@@ -848,7 +858,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     # -- per seed: params, evaluation, result.json (last) ----------------------------------------
     params = jax.device_get(runner.params)
     meta = {"algorithm": args.algorithm, "model": args.model, "hidden": args.hidden,
-            "encoder": args.encoder,
+            "encoder": args.encoder, "saturate_mean": args.saturate_mean,
             "activation": args.activation,
             "obs_dim": fns["obs_dim"], "act_dim": fns["act_dim"], "n_agents": fns["n_agents"],
             "action_low": fns["action_low"], "action_high": fns["action_high"]}
