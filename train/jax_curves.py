@@ -71,9 +71,9 @@ def _law_returns(scenario: str, results: list[dict]) -> tuple[str, list[float]]:
 def plot(panels: list[dict], out: Path) -> Path:
     """Draw ``panels`` (one per scenario: ``scenario``, ``steps``, ``curves``, ``final``,
     ``law``, ``law_returns``) side by side and write ``out`` atomically."""
-    from train.benchmark.plots import _figure, _save
+    from train.benchmark.plots import new_figure, save_png
 
-    fig = _figure((5.6 * len(panels), 3.8))
+    fig = new_figure((5.6 * len(panels), 3.8))
     for i, p in enumerate(panels):
         ax = fig.add_subplot(1, len(panels), i + 1)
         x = p["steps"] / 1e6
@@ -93,7 +93,7 @@ def plot(panels: list[dict], out: Path) -> Path:
         ax.set_ylabel("episode return (mean over robots)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="lower right")
-    return _save(fig, out)
+    return save_png(fig, out)
 
 
 def main(argv: list[str] | None = None) -> list[dict]:

@@ -27,7 +27,7 @@ from swarm_marl.render.frame import draw_trajectories
 from train.common_io import atomic_write
 from train.evaluate import REFERENCE_POLICIES
 
-__all__ = ["curves", "aggregate", "trajectories", "scale", "ci95"]
+__all__ = ["curves", "aggregate", "trajectories", "scale", "ci95", "new_figure", "save_png"]
 
 
 def ci95(values: np.ndarray, axis: int = 0) -> np.ndarray:
@@ -41,7 +41,8 @@ def ci95(values: np.ndarray, axis: int = 0) -> np.ndarray:
     return stats.t.ppf(0.975, k - 1) * v.std(axis=axis, ddof=1) / np.sqrt(k)
 
 
-def _figure(size):
+def new_figure(size):
+    """A matplotlib ``Figure`` of ``size`` inches, off any GUI backend."""
     from swarm_marl.render import require_matplotlib
 
     require_matplotlib()
@@ -50,7 +51,8 @@ def _figure(size):
     return Figure(figsize=size)
 
 
-def _save(fig, path: Path) -> Path:
+def save_png(fig, path: Path) -> Path:
+    """Write ``fig`` to ``path`` as a PNG, atomically; returns the path."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(fig)
@@ -75,7 +77,7 @@ def curves(path: Path, scenario: str, runs: dict[str, list[tuple[np.ndarray, np.
             are averaged pointwise, otherwise each is interpolated onto the first seed's frames.
         references: ``{policy: mean return}`` of the analytic laws and ``random`` (lines).
     """
-    fig = _figure((6.4, 3.8))
+    fig = new_figure((6.4, 3.8))
     ax = fig.add_subplot(1, 1, 1)
     colors = _colors(list(runs))
     for label, seeds in runs.items():
@@ -99,7 +101,7 @@ def curves(path: Path, scenario: str, runs: dict[str, list[tuple[np.ndarray, np.
     ax.set_title(f"{scenario}: sample efficiency", fontsize=9)
     ax.tick_params(labelsize=7)
     ax.legend(fontsize=6, ncol=2, loc="best")
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def aggregate(path: Path, scores: dict[str, dict]) -> Path:
@@ -110,7 +112,7 @@ def aggregate(path: Path, scores: dict[str, dict]) -> Path:
         scores: ``{label: {"mean": m, "low": lo, "high": hi}}``.
     """
     labels = list(scores)
-    fig = _figure((6.0, 0.45 * len(labels) + 1.2))
+    fig = new_figure((6.0, 0.45 * len(labels) + 1.2))
     ax = fig.add_subplot(1, 1, 1)
     y = np.arange(len(labels))
     mean = np.array([scores[k]["mean"] for k in labels])
@@ -128,7 +130,7 @@ def aggregate(path: Path, scores: dict[str, dict]) -> Path:
                  "episodes)", fontsize=9)
     ax.tick_params(labelsize=7)
     ax.legend(fontsize=7, loc="lower right")
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def trajectories(path: Path, scenario: str, state, trajs: dict[str, np.ndarray]) -> Path:
@@ -144,11 +146,11 @@ def trajectories(path: Path, scenario: str, state, trajs: dict[str, np.ndarray])
     k = len(trajs)
     cols = min(k, 5)
     rows = -(-k // cols)
-    fig = _figure((3.0 * cols, 3.1 * rows))
+    fig = new_figure((3.0 * cols, 3.1 * rows))
     for i, (label, t) in enumerate(trajs.items()):
         ax = fig.add_subplot(rows, cols, i + 1)
         draw_trajectories(ax, t, scenario, state, title=label, fontsize=8)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def scale(path: Path, scenario: str, series: dict[str, dict[int, tuple[float, float]]],
@@ -161,7 +163,7 @@ def scale(path: Path, scenario: str, series: dict[str, dict[int, tuple[float, fl
         series: ``{label: {n: (mean return, ci95)}}``; an n a policy cannot act at is absent.
         trained_n: the n the learned policies were trained at (a vertical line).
     """
-    fig = _figure((6.0, 3.8))
+    fig = new_figure((6.0, 3.8))
     ax = fig.add_subplot(1, 1, 1)
     colors = _colors(list(series))
     for label, pts in series.items():
@@ -180,4 +182,4 @@ def scale(path: Path, scenario: str, series: dict[str, dict[int, tuple[float, fl
     ax.set_title(f"{scenario}: scale generalization", fontsize=9)
     ax.tick_params(labelsize=7)
     ax.legend(fontsize=6, ncol=2, loc="best")
-    return _save(fig, path)
+    return save_png(fig, path)

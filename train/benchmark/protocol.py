@@ -415,10 +415,10 @@ def plot_performance_profiles(path: str | Path, profiles: Mapping[str, tuple],
         path: the PNG to write (atomically).
         profiles: :func:`performance_profile`'s output; taus: its thresholds.
     """
-    from train.benchmark.plots import _colors, _figure, _save
+    from train.benchmark.plots import _colors, new_figure, save_png
 
     t = np.asarray(taus, dtype=float)
-    fig = _figure((6.0, 4.0))
+    fig = new_figure((6.0, 4.0))
     ax = fig.add_subplot(1, 1, 1)
     colors = _colors(list(profiles))
     for cell, (fraction, band) in profiles.items():
@@ -432,7 +432,7 @@ def plot_performance_profiles(path: str | Path, profiles: Mapping[str, tuple],
     ax.set_title("performance profiles (band: stratified bootstrap 95 % interval)", fontsize=9)
     ax.tick_params(labelsize=7)
     ax.legend(fontsize=6, ncol=2, loc="best")
-    return _save(fig, Path(path))
+    return save_png(fig, Path(path))
 
 
 def plot_probability_of_improvement(path: str | Path,
@@ -443,10 +443,10 @@ def plot_probability_of_improvement(path: str | Path,
         path: the PNG to write (atomically).
         improvements: :func:`pairwise_improvement`'s output.
     """
-    from train.benchmark.plots import _figure, _save
+    from train.benchmark.plots import new_figure, save_png
 
     pairs = list(improvements)
-    fig = _figure((6.0, 0.35 * len(pairs) + 1.2))
+    fig = new_figure((6.0, 0.35 * len(pairs) + 1.2))
     ax = fig.add_subplot(1, 1, 1)
     y = np.arange(len(pairs))[::-1]
     p = np.array([improvements[k]["p"] for k in pairs])
@@ -458,4 +458,4 @@ def plot_probability_of_improvement(path: str | Path,
     ax.set_xlim(-0.02, 1.02)
     ax.set_xlabel("probability of improvement (stratified bootstrap 95 % interval)")
     ax.tick_params(labelsize=7)
-    return _save(fig, Path(path))
+    return save_png(fig, Path(path))
