@@ -48,10 +48,14 @@ def _layers(arrays, dense: str) -> list[tuple[np.ndarray, np.ndarray]]:
              np.asarray(arrays[f"{dense}{i}/bias"], np.float64)) for i in idx]
 
 
+#: the hidden activations of train.jax_ppo's ``--activation``, in numpy
+ACTIVATIONS = {"tanh": np.tanh, "relu": lambda v: np.maximum(v, 0.0)}
+
+
 def mlp_forward(layers: list[tuple[np.ndarray, np.ndarray]], x: np.ndarray,
                 activation: str = "tanh") -> np.ndarray:
     """Dense layers ``x @ W + b`` with ``activation`` between them (none after the last)."""
-    act = {"tanh": np.tanh, "relu": lambda v: np.maximum(v, 0.0)}[activation]
+    act = ACTIVATIONS[activation]
     for i, (w, b) in enumerate(layers):
         x = x @ w + b
         if i < len(layers) - 1:
@@ -234,7 +238,7 @@ def equivariant_combine(xp, own_coef, slot_coef, own_vec, slot_vec, masks):
 def _encode_pool(layers, h, mask, activation: str):
     """One slot group through its encoder (``activation`` after every layer): the codes
     ``(..., K, C)`` and their sum over the filled slots divided by K ``(..., C)``."""
-    act = {"tanh": np.tanh, "relu": lambda v: np.maximum(v, 0.0)}[activation]
+    act = ACTIVATIONS[activation]
     for w, b in layers:
         h = act(h @ w + b)
     return h, (h * mask[..., None]).sum(-2) / mask.shape[-1]
@@ -251,7 +255,7 @@ def equivariant_forward(encoders, trunk, own_out, pairs, groups: VectorGroups, x
     :func:`equivariant_combine` of them. Rotating (or reflecting) every vector of the
     observation rotates the mean the same way; the order of the slots and what the empty ones
     hold do not matter."""
-    act = {"tanh": np.tanh, "relu": lambda v: np.maximum(v, 0.0)}[activation]
+    act = ACTIVATIONS[activation]
     own_inv, slot_inv, own_vec, slot_vec, masks = equivariant_inputs(np, groups, x)
     codes, parts = [], [own_inv]
     for layers, h, m in zip(encoders, slot_inv, masks):
@@ -333,8 +337,7 @@ class JaxPolicy:
         self.obs_dim = int(arrays["meta/obs_dim"])
         self.act_dim = int(arrays["meta/act_dim"])
         self.n_agents = int(arrays["meta/n_agents"])
-        self.saturate_mean = bool(arrays["meta/saturate_mean"]) if "meta/saturate_mean" in arrays \
-            else False
+        self.saturate_mean = bool(arrays.get("meta/saturate_mean", False))
         self.low = np.asarray(arrays["meta/action_low"], np.float64)
         self.high = np.asarray(arrays["meta/action_high"], np.float64)
         self.label = policy_label(self.path)
