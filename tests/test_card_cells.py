@@ -22,6 +22,7 @@ pytest.importorskip("optax")
 import swarm_marl  # noqa: E402
 from train import benchmark as bm  # noqa: E402
 from train import jax_ppo  # noqa: E402
+from train.benchmark import card as card_module  # noqa: E402
 from train.benchmark import config  # noqa: E402
 from train.evaluate import PolicySpec  # noqa: E402
 
@@ -52,7 +53,7 @@ def test_the_jax_cell_is_a_run_of_the_card(card):
     assert r["task_kwargs"] == bm._train_kwargs(args, SC)
     assert (r["label"], r["algorithm"], r["model"], r["seed"]) == ("jax_ippo/mlp", "jax_ippo",
                                                                    "mlp", 0)
-    jf = config.jax_frames(args)  # 2.5 x --frames (the JAX cells train to a plateau)
+    jf = config.jax_frames(args, SC)  # 2.5 x --frames (the JAX cells train to a plateau)
     assert jf == 500 and r["agent_steps"] == jf * args.n_agents and r["frames"] == jf
     assert r["train_fp"] == config.jax_fingerprint(args, SC, "jax_ippo", 0)
     md = (out / "card.md").read_text()
@@ -194,6 +195,9 @@ def test_gradient_steps_per_frame_of_every_cell():
     assert jx["grad_steps_per_frame"] == 4 * 64 / 2048 == 0.125
     # 2.5 x 1.3M agent-steps (the JAX cells' budget) rounded up to whole updates of 20,480
     assert jx["updates"] == 160
+    # twice that on the horizon-1000 tasks, at the same rate
+    jo = ub(args, "jax_ippo", "obstacles")
+    assert jo["updates"] == 320 and jo["grad_steps_per_frame"] == jx["grad_steps_per_frame"]
     tuned = bm.Args(jax_args="--epochs 10 --minibatches 32")
     assert ub(tuned, "jax_mappo")["grad_steps_per_frame"] == 320 / 2048
     with pytest.raises(ValueError, match="no update budget"):
@@ -206,7 +210,7 @@ def test_the_jax_cells_train_on_the_cards_env_and_budget():
         for sc in bm.SCENARIOS:
             ja = config.jax_args(args, sc, "jax_mappo", [0, 1], "/tmp/x")
             assert jax_ppo.task_kwargs(ja) == bm._train_kwargs(args, sc), (argv, sc)
-            assert ja.total_agent_steps == config.jax_frames(args) * args.n_agents
+            assert ja.total_agent_steps == config.jax_frames(args, sc) * args.n_agents
             assert (ja.algorithm, ja.hidden, ja.eval_episodes) == ("mappo", args.mlp_cells, 0)
             assert ja.max_cycles == args.max_cycles
             # the default horizon is the scenario's own, in the JAX engine too
@@ -260,9 +264,22 @@ def test_comm_effect_says_whether_messages_beat_none():
 
 
 def test_the_jax_budget_follows_frames_unless_given():
-    assert config.jax_frames(bm.Args()) == 325_000
-    assert config.jax_frames(bm.Args(frames=10_000)) == 25_000
-    assert config.jax_frames(bm.Args(frames=10_000, jax_frames=7)) == 7
+    assert config.jax_frames(bm.Args(), "aggregation") == 325_000
+    assert config.jax_frames(bm.Args(), "rendezvous") == 325_000
+    # the horizon-1000 tasks get twice the budget (they still rose at 325,000)
+    assert config.jax_frames(bm.Args(), "obstacles") == 650_000
+    assert config.jax_frames(bm.Args(), "path_following") == 650_000
+    assert config.jax_frames(bm.Args(frames=10_000), "aggregation") == 25_000
+    assert config.jax_frames(bm.Args(frames=10_000), "obstacles") == 50_000
+    assert set(config.JAX_BUDGET_FACTOR) == set(config.SCENARIOS)
+    for sc in config.SCENARIOS:  # --jax-frames sets every scenario's
+        assert config.jax_frames(bm.Args(frames=10_000, jax_frames=7), sc) == 7
+    args = bm._resolve(bm.parse_args(bm.Args, []))
+    assert config.jax_args(args, "obstacles", "jax_mappo", [0], "/tmp/x").total_agent_steps \
+        == 6_500_000
+    assert card_module._jax_budget_text(args, ["aggregation", "obstacles"]) == \
+        "325000 on aggregation, 650000 on obstacles"
+    assert card_module._jax_budget_text(args, ["aggregation", "rendezvous"]) == "325000"
     args = bm._resolve(bm.parse_args(bm.Args, ["--jax-frames", "400000"]))
     assert config.jax_args(args, "aggregation", "jax_ippo", [0], "/tmp/x").total_agent_steps \
         == 4_000_000

@@ -248,3 +248,23 @@ def test_the_usage_line_names_the_command_a_user_types():
         out = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True,
                              text=True, check=True).stdout
         assert out.startswith(f"usage: python -m {module} "), (module, out[:80])
+
+
+def test_help_renders_for_every_command_even_with_percent_signs(capsys):
+    """argparse %-formats every help text: a docstring saying "95 %" must not break --help."""
+    import dataclasses
+
+    from train import benchmark, jax_ppo
+
+    @dataclasses.dataclass
+    class WithPercent:
+        share: float = 0.5
+        """the share of training at its end (20 % of it), in %"""
+
+    for cls in (ppo.Args, sac.Args, benchmark.Args, jax_ppo.Args, WithPercent):
+        with pytest.raises(SystemExit) as done:
+            parse_args(cls, ["--help"])
+        assert done.value.code == 0
+        text = capsys.readouterr().out
+        assert "--" in text, cls
+    assert "(20 % of it), in %" in text

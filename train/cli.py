@@ -92,7 +92,7 @@ def _parser(cls: type, prog: str | None, description: str | None,
     for f in dataclasses.fields(cls):
         conv, is_bool = _converter(hints[f.name])
         flag = "--" + f.name.replace("_", "-")
-        help_ = docs.get(f.name, " ")
+        help_ = docs.get(f.name, " ").replace("%", "%%")  # argparse formats help with %
         value = f.default if default is None else default
         if is_bool:
             parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,

@@ -313,7 +313,7 @@ def _run(job: dict, args: Args, out: Path, work: bool = True) -> tuple[dict | No
         return None, "todo"
     facts = {**{k: job[k] for k in ("scenario", "algorithm", "model", "seed", "label")},
              "train_fp": train_fp, "eval_fp": eval_fp, "task_kwargs": job["task_kwargs"],
-             "update_budget": update_budget(args, job["algorithm"])}
+             "update_budget": update_budget(args, job["algorithm"], job["scenario"])}
     sb3 = job["algorithm"] == "sb3_ppo"
     weights = run_dir / ("model.zip" if sb3 else "policy.pt")
     if old is not None and old.get("train_fp") == train_fp and weights.exists():
@@ -426,7 +426,7 @@ def _run_jax(job: dict, args: Args, out: Path, work: bool = True
         facts = {**{k: run[k] for k in ("scenario", "algorithm", "model", "seed", "label")},
                  "train_fp": s["train_fp"], "eval_fp": s["eval_fp"], "scenario_version": version,
                  "task_kwargs": run["task_kwargs"],
-                 "update_budget": update_budget(args, run["algorithm"])}
+                 "update_budget": update_budget(args, run["algorithm"], run["scenario"])}
         if failed is not None and not s["trained"]:
             result = {**facts, "failed": failed, "train_s": program_s / len(untrained),
                       "eval_s": 0.0}
@@ -490,7 +490,7 @@ def main(argv: list[str] | None = None) -> dict:
             pending.append(name)
             return
         if "failed" not in result:  # what the run's update budget is (a function of Args)
-            result["update_budget"] = update_budget(args, result["algorithm"])
+            result["update_budget"] = update_budget(args, result["algorithm"], result["scenario"])
         by_name[name] = result
         line = (f"{name}: {done} ({result['train_s']:.0f} s training, "
                 f"{result['eval_s']:.0f} s evaluation)")

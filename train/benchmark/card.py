@@ -275,6 +275,15 @@ def _update_cells(budgets: list[dict]) -> tuple[str, str]:
     return (", ".join(steps) or "–"), (", ".join(batch) or "–")
 
 
+def _jax_budget_text(args: Args, scenarios: list[str]) -> str:
+    """The JAX cells' frames per run: one number where every scenario of the card has the same,
+    else the budget of each (``325000 on aggregation, 650000 on obstacles``)."""
+    budgets = {sc: jax_frames(args, sc) for sc in scenarios}
+    if len(set(budgets.values())) == 1:
+        return str(next(iter(budgets.values())))
+    return ", ".join(f"{f} on {sc}" for sc, f in budgets.items())
+
+
 def plateau(per_seed: dict[str, dict[str, list[dict]]], gaps: dict[str, float]
             ) -> dict[str, dict[str, dict]]:
     """The plateau figure (issue 22, item 2): per cell and task, the rise of the mean return
@@ -516,8 +525,8 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
     md += ["## Budget", "",
            f"{args.frames} frames per run requested (one frame: one step of one swarm of {n0} "
            f"robots; SB3: {args.frames * n0} agent-steps)"
-           + (f"; the JAX cells {jax_frames(args)} (`--jax-frames`: trained to a plateau)"
-              if has_jax_cells(args) else "") + ". Wall time in seconds on "
+           + (f"; the JAX cells {_jax_budget_text(args, scenarios)} (`--jax-frames`: trained "
+              "to a plateau)" if has_jax_cells(args) else "") + ". Wall time in seconds on "
            f"{platform.node() or 'this machine'} ({_cpus()} CPU cores), as each run recorded it "
            "(runs skipped on a rerun keep the time of the invocation that trained them). "
            "Gradient steps per frame and the minibatch, in frames (agent-steps), from the "

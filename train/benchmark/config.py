@@ -83,10 +83,13 @@ class Args:
     """training budget per run in frames (swarm-steps; SB3 gets frames * n_agents agent-steps);
     BenchMARL rounds it to whole iterations of --frames-per-batch"""
     jax_frames: int | None = None
-    """training budget per JAX run in frames; default: JAX_BUDGET_FACTOR (2.5) × --frames, so
-    325,000 at the default 130,000: train.jax_ppo's IPPO on aggregation plateaus from about
-    200,000 frames (docs/jax.md), and issue 22 asks every JAX cell to be trained to a plateau
-    (the card's plateau figure checks it per cell)"""
+    """training budget per JAX run in frames, on every scenario; default: the scenario's
+    JAX_BUDGET_FACTOR × --frames, so 325,000 on aggregation and rendezvous (2.5) and 650,000 on
+    obstacles and path_following (5) at the default 130,000: train.jax_ppo's IPPO on
+    aggregation plateaus from about 200,000 frames (docs/jax.md), the obstacle and path tasks
+    still rose by 0.05-0.12 of their score's range over the last fifth of 325,000, and issue 22
+    asks every JAX cell to be trained to a plateau (the card's plateau figure checks it per
+    cell)"""
     n_agents: int = 10
     """robots per swarm in training and in the main evaluation"""
     max_cycles: int | None = None
@@ -228,8 +231,8 @@ def _resolve(args: Args, given: frozenset[str] | None = None) -> Args:
     if args.frames < 1 or args.frames_per_batch < 1 or args.n_envs < 1:
         raise ValueError("--frames, --frames-per-batch and --n-envs must be >= 1")
     if args.jax_frames is not None and args.jax_frames < 1:
-        raise ValueError(f"--jax-frames must be >= 1 (or left out: {JAX_BUDGET_FACTOR} x "
-                         f"--frames), got {args.jax_frames}")
+        raise ValueError(f"--jax-frames must be >= 1 (or left out: the scenario's factor "
+                         f"{JAX_BUDGET_FACTOR} x --frames), got {args.jax_frames}")
     if args.jobs < 0:
         raise ValueError(f"--jobs must be >= 0 (0: one per CPU core), got {args.jobs}")
     named = [o for o in JAX_CARD_OPTIONS
@@ -448,14 +451,19 @@ def has_jax_cells(args: Args) -> bool:
                                                   for a in _list(args.algorithms))
 
 
-#: the JAX cells' budget per run, in multiples of --frames, where --jax-frames is not given
-JAX_BUDGET_FACTOR = 2.5
+#: the JAX cells' budget per run, in multiples of --frames, per scenario, where --jax-frames is
+#: not given: the obstacle and path tasks (horizon 1000) get twice the others' (at 2.5 × the
+#: card's 130,000 frames their JAX cells still rose by 5-12 % of the score's range over the
+#: last fifth of training, issue 22's plateau figure)
+JAX_BUDGET_FACTOR = {"aggregation": 2.5, "obstacles": 5.0, "path_following": 5.0,
+                     "rendezvous": 2.5}
 
 
-def jax_frames(args: Args) -> int:
-    """Frames per JAX run: ``--jax-frames``, or :data:`JAX_BUDGET_FACTOR` × ``--frames``."""
+def jax_frames(args: Args, scenario: str) -> int:
+    """Frames per JAX run on ``scenario``: ``--jax-frames``, or the scenario's
+    :data:`JAX_BUDGET_FACTOR` × ``--frames``."""
     return args.jax_frames if args.jax_frames is not None else \
-        int(round(JAX_BUDGET_FACTOR * args.frames))
+        int(round(JAX_BUDGET_FACTOR[scenario] * args.frames))
 
 
 def jax_argv(args: Args, scenario: str, algorithm: str, seeds: list[int], runs: str | Path
@@ -468,7 +476,8 @@ def jax_argv(args: Args, scenario: str, algorithm: str, seeds: list[int], runs: 
     base = _train_kwargs(args, scenario)
     env_kwargs = {k: v for k, v in base.items() if k not in ("n_agents", "max_cycles")}
     argv = ["--scenario", scenario, "--algorithm", algorithm.removeprefix("jax_"),
-            "--seeds", _seed_text(seeds), "--total-agent-steps", str(jax_frames(args) * args.n_agents),
+            "--seeds", _seed_text(seeds),
+            "--total-agent-steps", str(jax_frames(args, scenario) * args.n_agents),
             "--n-agents", str(args.n_agents), "--env-kwargs", json.dumps(env_kwargs),
             "--hidden", args.mlp_cells, "--devices", "1", "--eval-episodes", "0",
             "--out", str(runs), "--no-progress"]
@@ -498,7 +507,7 @@ def jax_fingerprint(args: Args, scenario: str, algorithm: str, seed: int) -> dic
     return train_fingerprint(jax_args(args, scenario, algorithm, [seed], "."), seed)
 
 
-def update_budget(args: Args, algorithm: str) -> dict[str, Any]:
+def update_budget(args: Args, algorithm: str, scenario: str = SCENARIOS[0]) -> dict[str, Any]:
     """How much gradient computation a run of ``algorithm`` gets from the card's options.
 
     A gradient step is one optimizer step on one minibatch (every network of the algorithm
@@ -515,7 +524,8 @@ def update_budget(args: Args, algorithm: str) -> dict[str, Any]:
       minibatch of a pass holds the remainder);
     * JAX IPPO/MAPPO: ``epochs × minibatches`` steps per update of ``n_envs · rollout_steps``
       frames (train.jax_ppo's options, with --jax-args), ``n_envs · rollout_steps /
-      minibatches`` frames each.
+      minibatches`` frames each; their budget depends on ``scenario`` (:func:`jax_frames`), the
+      rate does not.
 
     Returns ``grad_steps_per_frame``, ``frames_per_grad_step`` (the minibatch in frames),
     ``agent_steps_per_grad_step``, ``grad_steps_per_update``, ``frames_per_update``,
@@ -545,7 +555,7 @@ def update_budget(args: Args, algorithm: str) -> dict[str, Any]:
     elif algorithm in JAX_ALGORITHMS:
         from train.jax_ppo import updates_per_chunk
 
-        ja = jax_args(args, SCENARIOS[0], algorithm, [0], ".")  # the same on every scenario
+        ja = jax_args(args, scenario, algorithm, [0], ".")
         frames_update = ja.n_envs * ja.rollout_steps
         per_update = ja.epochs * ja.minibatches
         mb_frames = frames_update / ja.minibatches
