@@ -285,3 +285,32 @@ def test_the_jax_budget_follows_frames_unless_given():
         == 4_000_000
     with pytest.raises(ValueError, match="--jax-frames must be >= 1"):
         bm._resolve(bm.parse_args(bm.Args, ["--jax-frames", "0"]))
+
+
+def test_the_jax_trainer_gets_a_relative_out_under_the_repository(monkeypatch, tmp_path):
+    """A card under the repository records no machine path in its runs' results."""
+    import subprocess
+
+    from train.benchmark import jax_runner
+
+    seen = {}
+
+    def fake_run(argv, **kw):
+        seen["argv"], seen["cwd"] = argv, kw["cwd"]
+        return subprocess.CompletedProcess(argv, 0)
+
+    monkeypatch.setattr(jax_runner.subprocess, "run", fake_run)
+    args = bm._resolve(bm.parse_args(bm.Args, ["--quick"]))
+    job = {"name": "aggregation__jax_ippo_mlp", "scenario": SC, "algorithm": "jax_ippo",
+           "seeds": [0]}
+    out = jax_runner.ROOT / "runs" / f"relative_out_{tmp_path.name}"
+    try:
+        jax_runner._train_jax(job, args, out)
+        got = seen["argv"][seen["argv"].index("--out") + 1]
+        assert got == str(Path("runs") / out.name / "runs") and seen["cwd"] == jax_runner.ROOT
+        jax_runner._train_jax(job, args, tmp_path)  # outside the repository: absolute
+        assert seen["argv"][seen["argv"].index("--out") + 1] == str((tmp_path / "runs").resolve())
+    finally:
+        import shutil
+
+        shutil.rmtree(out, ignore_errors=True)

@@ -40,8 +40,11 @@ def _train_jax(job: dict, args: Args, out: Path) -> Path:
     runs = (out / "runs").resolve()
     log = runs / ".jax_ppo" / f"{job['name']}.log"
     log.parent.mkdir(parents=True, exist_ok=True)
+    # the trainer runs from ROOT: a folder under it is passed relative, so the runs' results
+    # record no machine path
+    rel = runs.relative_to(ROOT) if runs.is_relative_to(ROOT) else runs
     argv = [sys.executable, "-m", "train.jax_ppo",
-            *jax_argv(args, job["scenario"], job["algorithm"], job["seeds"], runs)]
+            *jax_argv(args, job["scenario"], job["algorithm"], job["seeds"], rel)]
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH")) if p)
     if XLA_ONE_THREAD not in env.get("XLA_FLAGS", ""):
