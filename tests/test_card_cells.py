@@ -272,6 +272,8 @@ def test_the_jax_budget_follows_frames_unless_given():
     assert config.jax_frames(bm.Args(frames=10_000), "aggregation") == 25_000
     assert config.jax_frames(bm.Args(frames=10_000), "obstacles") == 50_000
     assert set(config.JAX_BUDGET_FACTOR) == set(config.SCENARIOS)
+    # a scenario registered by a user gets the default factor, not a KeyError
+    assert config.jax_frames(bm.Args(frames=10_000), "my_scenario") == 25_000
     for sc in config.SCENARIOS:  # --jax-frames sets every scenario's
         assert config.jax_frames(bm.Args(frames=10_000, jax_frames=7), sc) == 7
     args = bm._resolve(bm.parse_args(bm.Args, []))

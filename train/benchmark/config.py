@@ -457,13 +457,16 @@ def has_jax_cells(args: Args) -> bool:
 #: last fifth of training, issue 22's plateau figure)
 JAX_BUDGET_FACTOR = {"aggregation": 2.5, "obstacles": 5.0, "path_following": 5.0,
                      "rendezvous": 2.5}
+#: the factor of a scenario the table does not name (a registered third-party scenario)
+JAX_BUDGET_FACTOR_DEFAULT = 2.5
 
 
 def jax_frames(args: Args, scenario: str) -> int:
     """Frames per JAX run on ``scenario``: ``--jax-frames``, or the scenario's
-    :data:`JAX_BUDGET_FACTOR` × ``--frames``."""
+    :data:`JAX_BUDGET_FACTOR` × ``--frames`` (:data:`JAX_BUDGET_FACTOR_DEFAULT` for a
+    scenario it does not name)."""
     return args.jax_frames if args.jax_frames is not None else \
-        int(round(JAX_BUDGET_FACTOR[scenario] * args.frames))
+        int(round(JAX_BUDGET_FACTOR.get(scenario, JAX_BUDGET_FACTOR_DEFAULT) * args.frames))
 
 
 def jax_argv(args: Args, scenario: str, algorithm: str, seeds: list[int], runs: str | Path
