@@ -1,6 +1,7 @@
 """MAPPO/IPPO's SB3 details as card options (train.benchmarl_ppo; docs/tuning.md, fourth pass):
 ``--ppo-orthogonal-init``, ``--ppo-state-independent-std`` and ``--adam-eps`` reach the built
-experiment's policy, critic and optimizers, and its fingerprint; off, BenchMARL's build."""
+experiment's policy, critic and optimizers, and its fingerprint; off, BenchMARL's build. They
+are the card's defaults since issue 22's fair configuration (the v0 card ran them off)."""
 
 from __future__ import annotations
 
@@ -24,6 +25,8 @@ from train.benchmark.config import (  # noqa: E402
 from train.benchmarl_ppo import CRITIC_OUTPUT_GAIN, HIDDEN_GAIN, POLICY_OUTPUT_GAIN  # noqa: E402
 
 SB3 = dict(ppo_orthogonal_init=True, ppo_state_independent_std=True, adam_eps=1e-5)
+#: the same options at BenchMARL's values (the v0 card's)
+OFF = dict(ppo_orthogonal_init=False, ppo_state_independent_std=False, adam_eps=1e-6)
 
 
 def _build(tmp_path, algorithm="mappo", model="mlp", **kw):
@@ -60,7 +63,7 @@ def test_orthogonal_init_puts_every_singular_value_at_its_gain(tmp_path, algorit
         biases = [v for k, v in params.flatten_keys(".").items() if k.endswith("bias")]
         assert all(float(b.detach().abs().max()) == 0 for b in biases)
     (tmp_path / "off").mkdir()
-    off = _build(tmp_path / "off", algorithm).losses["agents"]
+    off = _build(tmp_path / "off", algorithm, ppo_orthogonal_init=False).losses["agents"]
     ws = _weights(off.actor_network_params)
     assert not any(_singular_values_at(w, g) for w, g in
                    zip(ws, [HIDDEN_GAIN, HIDDEN_GAIN, POLICY_OUTPUT_GAIN]))
@@ -84,17 +87,19 @@ def test_state_independent_std_is_a_trained_parameter_and_sets_the_scale(tmp_pat
     obs = TensorDict({"agents": TensorDict({"observation": torch.randn(5, n, size)}, [5, n])}, [5])
     assert torch.equal(exp.policy(obs)["agents", "scale"], torch.ones(5, n, 2))
     (tmp_path / "off").mkdir()
-    off = _build(tmp_path / "off")
+    off = _build(tmp_path / "off", ppo_state_independent_std=False)
     assert not [k for k, _ in off.policy.named_parameters() if k.endswith("log_std")]
 
 
-@pytest.mark.parametrize("eps", [1e-5, None])
+@pytest.mark.parametrize("eps", [1e-6, None])
 def test_adam_eps_reaches_both_optimizers(tmp_path, eps):
-    """--adam-eps is the ε of the actor's and the critic's Adam; default BenchMARL's 1e-6."""
+    """--adam-eps is the ε of the actor's and the critic's Adam; default SB3's 1e-5
+    (BenchMARL's 1e-6)."""
+    assert Args().adam_eps == 1e-5 and PPO_DEFAULTS["adam_eps"] == 1e-6
     exp = _build(tmp_path, **({} if eps is None else {"adam_eps": eps}))
     opts = exp.optimizers["agents"]
     assert set(opts) == {"loss_objective", "loss_critic"}
-    want = PPO_DEFAULTS["adam_eps"] if eps is None else eps
+    want = Args().adam_eps if eps is None else eps
     assert all(math.isclose(g["eps"], want) for o in opts.values() for g in o.param_groups)
 
 
@@ -106,17 +111,19 @@ def test_adam_eps_must_be_positive():
 
 def test_fingerprint_records_the_options_only_off_their_defaults():
     """Runs trained before the options keep their fingerprints; a MAPPO/IPPO run with any of
-    them is trained again; the other cells do not change."""
+    them is trained again (the card's defaults record all three); the other cells do not
+    change."""
     job = {"scenario": "aggregation", "algorithm": "mappo", "model": "mlp", "seed": 0,
            "task_kwargs": {}}
-    base, _ = _fingerprints(Args(), job)
+    base, _ = _fingerprints(Args(**OFF), job)
     assert not set(SB3) & set(base)
     for k, v in SB3.items():
-        changed, _ = _fingerprints(Args(**{k: v}), job)
+        changed, _ = _fingerprints(Args(**{**OFF, k: v}), job)
         assert changed == {**base, k: v}
+    assert _fingerprints(Args(), job)[0] == {**base, **SB3}
     for algo in ("masac", "sb3_ppo"):
         other = {**job, "algorithm": algo}
-        assert _fingerprints(Args(**SB3), other) == _fingerprints(Args(), other)
+        assert _fingerprints(Args(**SB3), other) == _fingerprints(Args(**OFF), other)
 
 
 def test_options_build_the_policy_the_evaluation_loads(tmp_path):
@@ -156,3 +163,17 @@ def test_process_batch_keeps_the_loss_entries_and_their_values(tmp_path, algorit
 def test_adam_takes_its_multi_tensor_step(tmp_path):
     exp = _build(tmp_path)
     assert all(g["foreach"] for o in exp.optimizers["agents"].values() for g in o.param_groups)
+
+
+def test_an_sb3_runs_fingerprint_ignores_benchmarls_ppo_options():
+    """SB3 PPO reads none of BenchMARL's PPO options (λ, clip, squashing, minibatch...): a
+    card that changes them keeps its SB3 runs; SB3's own options do retrain them."""
+    job = {"scenario": "aggregation", "algorithm": "sb3_ppo", "model": "mlp", "seed": 0,
+           "task_kwargs": {}}
+    base, _ = _fingerprints(Args(), job)
+    other = Args(ppo_lambda=0.5, ppo_clip_grad=9.0, ppo_tanh_normal=True,
+                 ppo_normalize_advantage=False, ppo_minibatch=7, ppo_epochs=3, **OFF)
+    assert _fingerprints(other, job)[0] == base
+    assert not {"ppo_lambda", "ppo_clip_grad", "ppo_tanh_normal", "ppo_minibatch"} & set(base)
+    assert _fingerprints(Args(sb3_batch_size=128), job)[0] != base
+    assert _fingerprints(Args(lr=1e-3), job)[0] != base

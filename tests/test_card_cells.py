@@ -173,8 +173,15 @@ def test_gradient_steps_per_frame_of_every_cell():
     args = bm.Args()
     ub = bm.update_budget
     # BenchMARL PPO: epochs x ceil(frames_per_batch / minibatch) per batch
-    assert ub(args, "mappo")["grad_steps_per_frame"] == 10 * 5 / 2000 == 0.025
-    assert ub(args, "ippo")["frames_per_grad_step"] == 400
+    # the default: an update budget comparable to SB3 PPO's (0.2 against its 0.39, issue 22)
+    assert ub(args, "mappo")["grad_steps_per_frame"] == 10 * 40 / 2000 == 0.2
+    assert ub(args, "ippo")["frames_per_grad_step"] == 50
+    assert ub(args, "ippo")["agent_steps_per_grad_step"] == 500
+    assert ub(args, "mappo")["grad_steps"] == 65 * 400 == 26_000
+    assert ub(args, "sb3_ppo")["grad_steps_per_frame"] == 10 * 80 / 2048
+    assert ub(args, "mappo")["grad_steps_per_frame"] >= ub(args, "sb3_ppo")["grad_steps_per_frame"] / 2
+    # the v0 card's (BenchMARL's) minibatch of 400 frames
+    assert ub(bm.Args(ppo_minibatch=400), "mappo")["grad_steps_per_frame"] == 10 * 5 / 2000
     odd = bm.Args(ppo_minibatch=300, ppo_epochs=4, frames_per_batch=2000)
     assert ub(odd, "mappo")["grad_steps_per_update"] == 4 * 7
     assert ub(odd, "mappo")["grad_steps_per_frame"] == 28 / 2000

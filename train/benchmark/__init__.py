@@ -81,8 +81,16 @@ kept except where a 2-core CPU budget or learning at all needs otherwise (all ar
 * learning rate 3e-4 (SB3's; BenchMARL's 5e-5 barely moves in a budget this small), MLPs of 64-64
   cells (SB3's ``net_arch``, so the SB3 row has the same network);
 * PPO iterations of 2000 frames (BenchMARL: 6000), so that a run makes 65 policy updates, each 10
-  passes over the batch in minibatches of 400 frames (50 gradient steps; BenchMARL: 45 passes of
-  400, 675 steps per 6000 frames);
+  passes over the batch in minibatches of 50 frames (400 gradient steps, 26,000 in a run;
+  BenchMARL: 45 passes of 400, 675 steps per 6000 frames; the v0 card: minibatches of 400);
+* MAPPO and IPPO with SB3 PPO's details, so that BenchMARL's PPO and SB3's differ in the
+  pipeline, not in the settings (issue 22's fair configuration; docs/tuning.md, passes two to
+  five, searched on training seeds 100-102): GAE λ 0.95, gradient-norm clip 0.5, a plain
+  Gaussian whose scale is one learned log-std per action entry starting at 0, orthogonal init,
+  Adam ε 1e-5 (``--ppo-lambda``, ``--ppo-clip-grad``, ``--ppo-tanh-normal``,
+  ``--ppo-state-independent-std``, ``--ppo-orthogonal-init``, ``--adam-eps``; BenchMARL's values,
+  which the v0 card ran: 0.9, 5, the squashed Gaussian with a state-dependent scale, PyTorch's
+  init, 1e-6);
 * MASAC 70 gradient steps of 256 frames per 2000-frame iteration (about 9 uses of each frame;
   BenchMARL: 1000 steps of 128 per 6000) with a replay memory of ``min(frames, 10^6)`` frames
   (every frame of the run; on rendezvous, 396 observation floats per robot, about 4 GB at the
@@ -90,7 +98,7 @@ kept except where a 2-core CPU budget or learning at all needs otherwise (all ar
 * one torch thread per run.
 
 Gradient steps per frame are stated for every cell (:func:`update_budget`, in each run's
-``update_budget``; default Args): MAPPO/IPPO 0.025 (10 passes × 5 minibatches of 400 frames
+``update_budget``; default Args): MAPPO/IPPO 0.2 (10 passes × 40 minibatches of 50 frames
 per 2000-frame batch), MASAC 0.035 (70 steps of 256 frames per 2000), SB3 PPO 0.39 (10 passes
 × 80 minibatches of 256 agent-steps per rollout of 16 × 128 frames), JAX 0.125 (4 × 64
 minibatches of 32 frames per 16 × 128 frames).

@@ -124,27 +124,33 @@ class Args:
     layer, whose linear logits overflow the squashed Gaussian to NaN on rendezvous)"""
     ppo_epochs: int = 10
     """MAPPO/IPPO passes over each batch (BenchMARL's on_policy_n_minibatch_iters)"""
-    ppo_minibatch: int = 400
-    """MAPPO/IPPO minibatch size in frames"""
-    ppo_lambda: float = 0.9
-    """MAPPO/IPPO GAE λ (BenchMARL's default)"""
+    ppo_minibatch: int = 50
+    """MAPPO/IPPO minibatch size in frames: 50 frames (500 robot-steps) make 10 × 40 = 400
+    gradient steps per 2000-frame batch, 0.2 per frame, about half SB3 PPO's 0.39 (issue 22's
+    comparable update budget; docs/tuning.md's fifth pass: at SB3's own count, 25, MAPPO did no
+    better and a run cost twice as long); BenchMARL's and the v0 card's: 400"""
+    ppo_lambda: float = 0.95
+    """MAPPO/IPPO GAE λ (SB3's; BenchMARL's default and the v0 card's: 0.9)"""
     ppo_normalize_advantage: bool = True
     """MAPPO/IPPO standardise the advantages of each minibatch (train.benchmarl_ppo; BenchMARL
     1.5's loss does not, and then MAPPO does not leave the level of random on aggregation)"""
-    ppo_clip_grad: float = 5.0
-    """MAPPO/IPPO gradient-norm clip (BenchMARL's default)"""
-    ppo_tanh_normal: bool = True
-    """MAPPO/IPPO squash the Gaussian into the action bounds (BenchMARL's default); off: a plain
-    Gaussian whose out-of-range actions the env clips (and the evaluation too)"""
-    ppo_orthogonal_init: bool = False
+    ppo_clip_grad: float = 0.5
+    """MAPPO/IPPO gradient-norm clip (SB3's; BenchMARL's default and the v0 card's: 5)"""
+    ppo_tanh_normal: bool = False
+    """MAPPO/IPPO squash the Gaussian into the action bounds (BenchMARL's default and the v0
+    card's); off (default, as SB3): a plain Gaussian whose out-of-range actions the env clips
+    (and the evaluation too)"""
+    ppo_orthogonal_init: bool = True
     """MAPPO/IPPO start from SB3's orthogonal init (gain √2 on hidden layers, 0.01 on the
     policy's output, 1 on the critic's, biases 0; train.benchmarl_ppo); off: PyTorch's default
-    init, as BenchMARL"""
-    ppo_state_independent_std: bool = False
+    init, as BenchMARL and the v0 card"""
+    ppo_state_independent_std: bool = True
     """MAPPO/IPPO's Gaussian scale is exp(log_std), one learned parameter per action entry
-    initialised at 0 (SB3's); off: BenchMARL's scale from the policy's output (biased softplus)"""
-    adam_eps: float = 1e-6
-    """MAPPO/IPPO's Adam ε (BenchMARL's 1e-6; SB3's is 1e-5); MASAC keeps BenchMARL's"""
+    initialised at 0 (SB3's); off: BenchMARL's scale from the policy's output (biased softplus),
+    as the v0 card"""
+    adam_eps: float = 1e-5
+    """MAPPO/IPPO's Adam ε (SB3's; BenchMARL's and the v0 card's 1e-6); MASAC keeps
+    BenchMARL's"""
     sac_steps: int = 70
     """MASAC gradient steps per iteration (off_policy_n_optimizer_steps)"""
     sac_batch: int = 256
@@ -205,6 +211,10 @@ MASAC_DEFAULTS = {"sac_alpha_init": 1.0, "sac_tau": 0.005}
 #: run's training fingerprint records them only where the options leave these
 PPO_DEFAULTS = {"ppo_orthogonal_init": False, "ppo_state_independent_std": False,
                 "adam_eps": 1e-6}
+#: the options of TRAIN_KEYS an SB3 run does not read (BenchMARL's), left out of its fingerprint
+SB3_IGNORES = ("n_envs", "frames_per_batch", "curve_points", "curve_episodes", "gnn_head",
+               "ppo_epochs", "ppo_minibatch", "ppo_lambda", "ppo_normalize_advantage",
+               "ppo_clip_grad", "ppo_tanh_normal", "sac_steps", "sac_batch")
 TRAIN_KEYS = ("frames", "n_agents", "max_cycles", "n_envs", "frames_per_batch", "curve_points",
               "curve_episodes", "lr", "mlp_cells", "gnn_head", "ppo_epochs", "ppo_minibatch",
               "ppo_lambda", "ppo_normalize_advantage", "ppo_clip_grad", "ppo_tanh_normal",
@@ -361,8 +371,7 @@ def _fingerprints(args: Args, job: dict) -> tuple[dict, dict]:
     train["scenario_version"] = scenario_version(args, job["scenario"])
     train["task_kwargs"] = job.get("task_kwargs")
     if job["algorithm"] == "sb3_ppo":  # BenchMARL's settings do not touch the SB3 run
-        for k in ("n_envs", "frames_per_batch", "curve_points", "curve_episodes", "gnn_head",
-                  "ppo_epochs", "ppo_minibatch", "sac_steps", "sac_batch"):
+        for k in SB3_IGNORES:
             train.pop(k)
     else:
         for k in ("sb3_num_swarms", "sb3_n_steps", "sb3_batch_size", "sb3_n_epochs"):
