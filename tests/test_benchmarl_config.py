@@ -63,6 +63,22 @@ def test_masac_alpha_and_tau_follow_args_when_args_has_the_fields(tmp_path):
     assert ppo.config.polyak_tau == 0.005  # BenchMARL's, untouched
 
 
+@pytest.mark.parametrize("share", [True, False])
+def test_masac_critic_sharing_follows_args(tmp_path, share):
+    """``--no-sac-share-param-critic`` gives every robot its own centralised Q-nets (the
+    parameters gain a robot dimension after the ensemble's); default: BenchMARL's one shared."""
+    args = _quick(sac_share_param_critic=share)
+    with br._silent():
+        exp = br._experiment("masac", "mlp", "aggregation", _train_kwargs(args, "aggregation"),
+                             0, args, tmp_path, 1, policy_only=True)
+    assert exp.algorithm.share_param_critic is share
+    weight = next(v for k, v in exp.losses["agents"].qvalue_network_params.flatten_keys(
+        ".").items() if k.endswith("weight"))
+    n = args.n_agents
+    assert weight.shape[:2] == ((2, 64) if share else (2, n))  # 2 Q-nets of 64-64 cells
+    assert weight.shape[-1] == n * (exp.observation_spec["agents", "observation"].shape[-1] + 2)
+
+
 def test_masac_fingerprint_records_alpha_and_tau_only_off_their_defaults():
     """Runs trained before the options existed keep their fingerprints (BenchMARL's values);
     a changed α or τ retrains MASAC runs, and nothing else."""
@@ -72,5 +88,7 @@ def test_masac_fingerprint_records_alpha_and_tau_only_off_their_defaults():
     assert "sac_alpha_init" not in base and "sac_tau" not in base
     changed, _ = _fingerprints(Args(sac_alpha_init=0.1, sac_tau=0.05), job)
     assert changed == {**base, "sac_alpha_init": 0.1, "sac_tau": 0.05}
+    assert _fingerprints(Args(sac_share_param_critic=False), job)[0] == {
+        **base, "sac_share_param_critic": False}
     ppo, _ = _fingerprints(Args(sac_alpha_init=0.1), {**job, "algorithm": "mappo"})
     assert ppo == _fingerprints(Args(), {**job, "algorithm": "mappo"})[0]

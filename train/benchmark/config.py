@@ -160,6 +160,11 @@ class Args:
     returns more than standing still at the card's budget (docs/tuning.md)"""
     sac_tau: float = 0.005
     """MASAC's Polyak weight of the target Q-nets' soft update (BenchMARL's polyak_tau)"""
+    sac_share_param_critic: bool = True
+    """MASAC's robots share one centralised Q-net (BenchMARL's share_param_critic): its one
+    output, the same for every robot, is fit to every robot's own reward; off: one centralised
+    Q-net per robot (each on the joint observation and action), each fit to its robot's
+    reward"""
     sb3_num_swarms: int = 16
     """swarms of SB3's vectorized env"""
     sb3_n_steps: int = 128
@@ -206,7 +211,7 @@ JAX_CARD_OPTIONS = ("--scenario", "--algorithm", "--seeds", "--total-agent-steps
 #: options that change what a run trains (a result written with other values is trained again)
 #: MASAC's options that BenchMARL fixes by default (alpha_init, polyak_tau): a MASAC run's
 #: training fingerprint records them only where --sac-alpha-init / --sac-tau leave these
-MASAC_DEFAULTS = {"sac_alpha_init": 1.0, "sac_tau": 0.005}
+MASAC_DEFAULTS = {"sac_alpha_init": 1.0, "sac_tau": 0.005, "sac_share_param_critic": True}
 #: MAPPO/IPPO's options added after runs were trained with BenchMARL's values: a MAPPO/IPPO
 #: run's training fingerprint records them only where the options leave these
 PPO_DEFAULTS = {"ppo_orthogonal_init": False, "ppo_state_independent_std": False,
