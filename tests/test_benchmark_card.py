@@ -328,3 +328,27 @@ def test_a_costly_run_never_outscores_a_safe_law():
     assert bm.card.rank_key(safe) < bm.card.rank_key(reckless)
     assert bm.card.rank_key({"success": 0.9, "cost": 0.0, "return": 0}) < \
         bm.card.rank_key({"success": 0.5, "cost": 0.0, "return": 100})
+
+
+def test_parity_compares_the_ppo_cells_with_sb3_at_their_own_seeds():
+    rng = np.random.default_rng(0)
+    per_task = {"aggregation": {"sb3_ppo/mlp": [0.9, 0.8, 1.0], "mappo/mlp": [0.6, 0.55, 0.83],
+                                "ippo/mlp": [0.93, 0.92, 0.94], "zero": [0.1] * 10},
+                "path_following": {"sb3_ppo/mlp": [-0.1, 0.05], "mappo/mlp": [0.3, 0.2]},
+                "obstacles": {"mappo/mlp": [0.5]}}  # no SB3 cell: no comparison
+    res = bm.card.parity(per_task, rng)
+    assert set(res) == {"aggregation", "path_following"}
+    agg = res["aggregation"]
+    assert set(agg) == {"mappo/mlp", "ippo/mlp"}
+    assert agg["mappo/mlp"]["ratio"] == pytest.approx((0.6 + 0.55 + 0.83) / 2.7)
+    assert agg["mappo/mlp"]["meets_bar"] is False and agg["ippo/mlp"]["meets_bar"] is True
+    assert agg["ippo/mlp"]["seeds"] == 3 and agg["ippo/mlp"]["reference_seeds"] == 3
+    for rec in agg.values():
+        assert rec["low"] <= rec["ratio"] <= rec["high"]
+    # SB3 at or below random: no ratio, never "met"
+    pf = res["path_following"]["mappo/mlp"]
+    assert pf["ratio"] is None and pf["meets_bar"] is False
+    lines = bm.card._parity_lines(res, {})
+    assert lines[0] == "## Update budget parity with SB3 PPO"
+    assert sum("**not met**" in line for line in lines) == 2  # MAPPO on both asked tasks
+    assert bm.card._parity_lines({}, {}) == []

@@ -1,6 +1,6 @@
 """Writing the card from the finished runs: ``card.md`` and ``card.json`` (:func:`_write_card`:
-the budget, the tables at the training n, the aggregate score, the evaluation protocol, the
-scale tables, the summary), the per-seed means behind the learned rows, the stratified-bootstrap
+the budget, the update-budget parity with SB3 PPO (:func:`parity`), the tables at the training
+n, the aggregate score, the evaluation protocol, the scale tables, the summary), the per-seed means behind the learned rows, the stratified-bootstrap
 aggregate, the package versions. The figures are :mod:`train.benchmark.plots`'; the protocol's
 statistics (IQM, intervals, profiles, probability of improvement, the plateau figure) are
 :mod:`train.benchmark.protocol`'s.
@@ -123,6 +123,78 @@ def safe_score(score: float, cost: float | None, law: dict) -> float:
             law.get("cost", 1.0) == 0.0:
         return min(score, 1.0)
     return score
+
+
+#: issue 22's fairness bar: BenchMARL's PPO cells at equal frames reach at least this share of
+#: SB3 PPO's mean normalised score (the continuity row), on the tasks of :data:`PARITY_TASKS`
+PARITY_BAR = 0.9
+PARITY_REFERENCE = "sb3_ppo/mlp"
+PARITY_CELLS = ("mappo/mlp", "ippo/mlp")
+PARITY_TASKS = ("aggregation", "path_following")
+
+
+def parity(per_task: dict[str, dict[str, list[float]]], rng: np.random.Generator,
+           cells: tuple[str, ...] = PARITY_CELLS, reference: str = PARITY_REFERENCE
+           ) -> dict[str, dict[str, dict]]:
+    """Per task and cell of ``cells`` trained there beside ``reference``: the cell's and the
+    reference's mean normalised score over their seeds, their ratio and its bootstrap 95 %
+    interval (each cell's seeds resampled apart, :data:`BOOTSTRAP` times), and whether the ratio
+    reaches :data:`PARITY_BAR`. The ratio is None (and the bar unmet) where the reference's mean
+    is not above ``random``'s 0: a share of nothing is not a comparison."""
+    out: dict[str, dict[str, dict]] = {}
+    for task, scores in per_task.items():
+        ref = np.asarray(scores.get(reference, []), float)
+        if not len(ref):
+            continue
+        for cell in cells:
+            own = np.asarray(scores.get(cell, []), float)
+            if not len(own):
+                continue
+            rec = {"mean": float(own.mean()), "reference_mean": float(ref.mean()),
+                   "seeds": len(own), "reference_seeds": len(ref), "ratio": None,
+                   "low": None, "high": None, "meets_bar": False}
+            if ref.mean() > 0:
+                a = own[rng.integers(0, len(own), (BOOTSTRAP, len(own)))].mean(1)
+                b = ref[rng.integers(0, len(ref), (BOOTSTRAP, len(ref)))].mean(1)
+                ok = b > 0
+                lo, hi = np.percentile(a[ok] / b[ok], [2.5, 97.5])
+                rec.update(ratio=float(own.mean() / ref.mean()), low=float(lo), high=float(hi))
+                rec["meets_bar"] = rec["ratio"] >= PARITY_BAR
+            out.setdefault(task, {})[cell] = rec
+    return out
+
+
+def _parity_lines(result: dict[str, dict[str, dict]], budget: dict[str, dict]) -> list[str]:
+    """Markdown lines of :func:`parity`'s table (none when no task has both kinds of cell)."""
+    if not result:
+        return []
+
+    def steps(label: str) -> str:
+        ub = (budget.get(label) or {}).get("update_budget")
+        return _fmt(ub["grad_steps_per_frame"]) if ub else "–"
+
+    lines = ["## Update budget parity with SB3 PPO", "",
+             f"Issue 22's fairness check: at equal frames, BenchMARL's PPO cells against "
+             f"`{PARITY_REFERENCE}` (the continuity row), by their mean normalised score over "
+             f"training seeds (0: random, 1: the best law; cost-capped as in the aggregate). The "
+             f"bar is a ratio of at least {PARITY_BAR} on {', '.join(PARITY_TASKS)}; [low, high] "
+             "is a bootstrap 95 % interval of the ratio (each cell's seeds resampled apart). "
+             "Gradient steps per frame: the budget table's.", "",
+             "| task | cell | score | seeds | grad steps per frame | SB3 score | SB3 seeds | "
+             "SB3 grad steps per frame | ratio | 95 % interval | bar |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for task, cells in result.items():
+        for cell, r in cells.items():
+            ratio = "–" if r["ratio"] is None else _fmt(r["ratio"])
+            iv = "–" if r["low"] is None else f"[{_fmt(r['low'])}, {_fmt(r['high'])}]"
+            bar = ("met" if r["meets_bar"] else "**not met**") if task in PARITY_TASKS else \
+                ("(not asked) " + ("met" if r["meets_bar"] else "not met"))
+            if r["ratio"] is None:
+                bar += " (SB3 at or below random)"
+            lines.append(f"| {task} | {cell} | {_fmt(r['mean'])} | {r['seeds']} | {steps(cell)} | "
+                         f"{_fmt(r['reference_mean'])} | {r['reference_seeds']} | "
+                         f"{steps(PARITY_REFERENCE)} | {ratio} | {iv} | {bar} |")
+    return lines + [""]
 
 
 def _headline(card: dict, scenarios: list[str]) -> list[str]:
@@ -736,9 +808,11 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
         md += ["", f"![{sc} scale](plots/{f_scale.name})", ""]
         card["scenarios"][sc]["scale"] = {"summary": summary, "not_applicable": na}
 
-    # summary (placed after the budget) ----------------------------------------------------------
+    # summary (placed after the budget), with the update-budget parity ---------------------------
+    card["parity"] = parity(per_task, np.random.default_rng(1))
     at = md.index(f"## Results at n = {n0}")
-    md[at:at] = _headline(card, scenarios) + _summary_tables(card, scenarios, labels, ns, n0)
+    md[at:at] = (_parity_lines(card["parity"], budget) + _headline(card, scenarios)
+                 + _summary_tables(card, scenarios, labels, ns, n0))
 
     md += ["## Files", "",
            "`card.json` (every number above, every episode, the config), `marl_eval/*.json` "
