@@ -1,6 +1,7 @@
 """Writing the card from the finished runs: ``card.md`` and ``card.json`` (:func:`_write_card`:
 the budget, the update-budget parity with SB3 PPO (:func:`parity`), the tables at the training
-n, the aggregate score, the evaluation protocol, the scale tables, the summary), the per-seed means behind the learned rows, the stratified-bootstrap
+n, the aggregate score, the evaluation protocol, the scale tables, the summary), the per-seed
+means behind the learned rows, the stratified-bootstrap
 aggregate, the package versions. The figures are :mod:`train.benchmark.plots`'; the protocol's
 statistics (IQM, intervals, profiles, probability of improvement, the plateau figure) are
 :mod:`train.benchmark.protocol`'s.
