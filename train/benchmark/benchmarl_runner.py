@@ -45,9 +45,9 @@ from .config import Args, _cells, _eval_kwargs
 
 def _masac(base, args: Args):
     """BenchMARL's ``MasacConfig`` ``base`` with the card's initial entropy weight
-    ``args.sac_alpha_init`` and ``args.sac_share_param_critic``. The target entropy stays BenchMARL's ``"auto"`` (minus the action
-    size of one robot: -2 on the 2-D tasks, -37 on rendezvous at n = 10) and α is tuned towards
-    it from there."""
+    ``args.sac_alpha_init`` and ``args.sac_share_param_critic``. The target entropy stays
+    BenchMARL's ``"auto"`` (minus the action size of one robot: -2 on the 2-D tasks, -37 on
+    rendezvous at n = 10) and α is tuned towards it from there."""
     return dataclasses.replace(base, alpha_init=float(args.sac_alpha_init),
                                share_param_critic=bool(args.sac_share_param_critic))
 
