@@ -78,3 +78,17 @@ def test_a_default_card_does_not_reuse_the_v0_runs(tmp_path):
                                               out=str(copy))))[0],
                 bm._resolve(bm.Args(scenarios="aggregation", scenario_version=0,
                                     out=str(copy))), copy)
+
+
+NEXT = ROOT / "results" / "card_next"
+
+
+@pytest.mark.skipif(not (NEXT / "card.json").exists(), reason="no v1 card in progress")
+def test_the_card_page_shows_the_v1_card_so_far():
+    # the card on the current scenarios, trained into results/card_next until every cell is in:
+    # the card page's table of it is its aggregate table as written (no hand-copied numbers)
+    page = (ROOT / "docs" / "card.md").read_text()
+    agg = _section((NEXT / "card.md").read_text(), "## Aggregate score")
+    table = next(b for b in agg.split("\n\n") if b.startswith("| algorithm/model |"))
+    assert table.strip() in page
+    assert not json.loads((NEXT / "card.json").read_text()).get("failed_runs")
