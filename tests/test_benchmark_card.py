@@ -352,3 +352,48 @@ def test_parity_compares_the_ppo_cells_with_sb3_at_their_own_seeds():
     assert lines[0] == "## Update budget parity with SB3 PPO"
     assert sum("**not met**" in line for line in lines) == 2  # MAPPO on both asked tasks
     assert bm.card._parity_lines({}, {}) == []
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"),
+                    reason="PR_SET_PDEATHSIG is Linux'")
+def test_a_stopped_card_leaves_no_worker_training(tmp_path):
+    # a card process killed outright (no cleanup of its own) takes its worker processes with it:
+    # a worker that trained on would write into run folders a restarted card trains too
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    root = Path(__file__).resolve().parents[1]
+    script, pid_file = tmp_path / "card.py", tmp_path / "worker.pid"
+    script.write_text(
+        "import multiprocessing, os, signal, sys, time\n"
+        "from concurrent.futures import ProcessPoolExecutor\n"
+        "from train.benchmark.config import _worker_init\n"
+        "if __name__ == '__main__':\n"
+        "    pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn'),\n"
+        "                               initializer=_worker_init, initargs=(1, os.getpid()))\n"
+        "    open(sys.argv[1], 'w').write(str(pool.submit(os.getpid).result()))\n"
+        "    pool.submit(time.sleep, 120)\n"
+        "    time.sleep(1)\n"
+        "    os.kill(os.getpid(), signal.SIGKILL)\n")
+    proc = subprocess.run([sys.executable, str(script), str(pid_file)], cwd=root,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(root)})
+    assert proc.returncode == -9
+    worker = int(pid_file.read_text())
+
+    def alive(pid: int) -> bool:
+        try:
+            state = Path(f"/proc/{pid}/status").read_text()
+        except FileNotFoundError:
+            return False
+        return "\nState:\tZ" not in state  # a zombie has exited
+
+    deadline = time.monotonic() + 30
+    while alive(worker) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    if alive(worker):
+        os.kill(worker, signal.SIGKILL)
+        pytest.fail(f"worker {worker} still running 30 s after its card process died")

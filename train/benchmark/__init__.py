@@ -225,6 +225,7 @@ processes and :func:`main`; ``python -m train.benchmark`` runs :func:`main`.
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -275,9 +276,11 @@ from .config import (  # noqa: F401
     _set_threads,
     _show_progress,
     _train_kwargs,
+    _worker_init,
     cell_labels,
     comm_ablation,
     env_name,
+    exit_with_parent,
     jax_argv,
     scenario_version,
     update_budget,
@@ -539,9 +542,11 @@ def main(argv: list[str] | None = None) -> dict:
 
         if bar is not None:
             bar.set_postfix_str(f"{len(todo)} runs in {workers} worker processes")
-        # spawn: fresh interpreters (no forked torch/numba thread state)
+        # spawn: fresh interpreters (no forked torch/numba thread state); each worker exits
+        # with this process (a stopped card leaves no worker training on)
         pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_set_threads, initargs=(args.torch_threads,))
+                                   initializer=_worker_init,
+                                   initargs=(args.torch_threads, os.getpid()))
         try:
             futures = {pool.submit(_task, kind, item, args, out): (kind, item)
                        for kind, item in todo}

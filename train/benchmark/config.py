@@ -601,3 +601,28 @@ def _set_threads(threads: int) -> None:
 
     if threads > 0:
         torch.set_num_threads(threads)
+
+
+def exit_with_parent(parent: int) -> bool:
+    """Have the kernel stop this process (SIGTERM) when its parent exits (Linux'
+    ``PR_SET_PDEATHSIG``), and exit now if ``parent`` is already gone: a card's worker must not
+    go on training after its card process was stopped, into run folders a restarted card trains
+    too. Returns whether the signal is set (False off Linux, where nothing is done)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+    import signal
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(1, int(signal.SIGTERM), 0, 0, 0) != 0:  # 1: PR_SET_PDEATHSIG
+        return False
+    if os.getppid() != parent:  # the parent exited before the signal was set
+        os._exit(1)
+    return True
+
+
+def _worker_init(threads: int, parent: int) -> None:
+    """Every card worker's start: torch's threads (:func:`_set_threads`) and an exit with the
+    card process (:func:`exit_with_parent`)."""
+    _set_threads(threads)
+    exit_with_parent(parent)
