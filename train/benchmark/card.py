@@ -188,10 +188,10 @@ def _parity_lines(result: dict[str, dict[str, dict]], budget: dict[str, dict]) -
         for cell, r in cells.items():
             ratio = "–" if r["ratio"] is None else _fmt(r["ratio"])
             iv = "–" if r["low"] is None else f"[{_fmt(r['low'])}, {_fmt(r['high'])}]"
-            bar = ("met" if r["meets_bar"] else "**not met**") if task in PARITY_TASKS else \
-                ("(not asked) " + ("met" if r["meets_bar"] else "not met"))
-            if r["ratio"] is None:
-                bar += " (SB3 at or below random)"
+            asked = task in PARITY_TASKS
+            bar = "met" if r["meets_bar"] else ("**not met**" if asked else "not met")
+            bar = bar if asked else f"(not asked) {bar}"
+            bar += " (SB3 at or below random)" if r["ratio"] is None else ""
             lines.append(f"| {task} | {cell} | {_fmt(r['mean'])} | {r['seeds']} | {steps(cell)} | "
                          f"{_fmt(r['reference_mean'])} | {r['reference_seeds']} | "
                          f"{steps(PARITY_REFERENCE)} | {ratio} | {iv} | {bar} |")
