@@ -331,12 +331,16 @@ def test_a_costly_run_never_outscores_a_safe_law():
 
 
 def test_parity_compares_the_ppo_cells_with_sb3_at_their_own_seeds():
-    rng = np.random.default_rng(0)
     per_task = {"aggregation": {"sb3_ppo/mlp": [0.9, 0.8, 1.0], "mappo/mlp": [0.6, 0.55, 0.83],
                                 "ippo/mlp": [0.93, 0.92, 0.94], "zero": [0.1] * 10},
                 "path_following": {"sb3_ppo/mlp": [-0.1, 0.05], "mappo/mlp": [0.3, 0.2]},
                 "obstacles": {"mappo/mlp": [0.5]}}  # no SB3 cell: no comparison
-    res = bm.card.parity(per_task, rng)
+    res = bm.card.parity(per_task)
+    # a cell's interval is its own: it does not move when another cell joins or leaves
+    alone = {t: {k: v for k, v in c.items() if k != "mappo/mlp"} for t, c in per_task.items()}
+    assert bm.card.parity(alone)["aggregation"]["ippo/mlp"] == res["aggregation"]["ippo/mlp"]
+    agg_all = bm.card._aggregate(per_task, ["mappo/mlp", "ippo/mlp", "zero"])
+    assert bm.card._aggregate(per_task, ["ippo/mlp"])["ippo/mlp"] == agg_all["ippo/mlp"]
     assert set(res) == {"aggregation", "path_following"}
     agg = res["aggregation"]
     assert set(agg) == {"mappo/mlp", "ippo/mlp"}

@@ -80,14 +80,15 @@ def _columns(summary: list[dict], wanted: list[str]) -> list[str]:
     return [c for c in wanted if any(c in rec for rec in summary)]
 
 
-def _aggregate(per_task: dict[str, dict[str, list[float]]], labels: list[str],
-               rng: np.random.Generator) -> dict[str, dict]:
-    """Mean over tasks of the mean over seeds, with a stratified bootstrap 95 % interval."""
+def _aggregate(per_task: dict[str, dict[str, list[float]]], labels: list[str]) -> dict[str, dict]:
+    """Mean over tasks of the mean over seeds, with a stratified bootstrap 95 % interval (each
+    label's own stream, :func:`_rng`)."""
     out = {}
     for label in labels:
         tasks = [np.asarray(per_task[t][label]) for t in per_task if per_task[t].get(label)]
         if not tasks:
             continue
+        rng = _rng(label, "aggregate")
         mean = float(np.mean([t.mean() for t in tasks]))
         boots = np.mean([t[rng.integers(0, len(t), (BOOTSTRAP, len(t)))].mean(1) for t in tasks],
                         axis=0)
@@ -134,12 +135,13 @@ PARITY_CELLS = ("mappo/mlp", "ippo/mlp")
 PARITY_TASKS = ("aggregation", "path_following")
 
 
-def parity(per_task: dict[str, dict[str, list[float]]], rng: np.random.Generator,
+def parity(per_task: dict[str, dict[str, list[float]]],
            cells: tuple[str, ...] = PARITY_CELLS, reference: str = PARITY_REFERENCE
            ) -> dict[str, dict[str, dict]]:
     """Per task and cell of ``cells`` trained there beside ``reference``: the cell's and the
     reference's mean normalised score over their seeds, their ratio and its bootstrap 95 %
-    interval (each cell's seeds resampled apart, :data:`BOOTSTRAP` times), and whether the ratio
+    interval (each cell's seeds resampled apart, :data:`BOOTSTRAP` times, in the stream of the
+    task and the cell, :func:`_rng`), and whether the ratio
     reaches :data:`PARITY_BAR`. The ratio is None (and the bar unmet) where the reference's mean
     is not above ``random``'s 0: a share of nothing is not a comparison."""
     out: dict[str, dict[str, dict]] = {}
@@ -155,6 +157,7 @@ def parity(per_task: dict[str, dict[str, list[float]]], rng: np.random.Generator
                    "seeds": len(own), "reference_seeds": len(ref), "ratio": None,
                    "low": None, "high": None, "meets_bar": False}
             if ref.mean() > 0:
+                rng = _rng(task, cell, "parity")
                 a = own[rng.integers(0, len(own), (BOOTSTRAP, len(own)))].mean(1)
                 b = ref[rng.integers(0, len(ref), (BOOTSTRAP, len(ref)))].mean(1)
                 ok = b > 0
@@ -728,7 +731,7 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
 
     # aggregate score --------------------------------------------------------------------------
     over_tasks = [label for label in labels if not is_ablation(label)]
-    agg = _aggregate(per_task, [*over_tasks, "zero"], np.random.default_rng(0))
+    agg = _aggregate(per_task, [*over_tasks, "zero"])
     card["aggregate"] = {"tasks": list(per_task), "scores": agg,
                          "definition": "mean over tasks of the per-seed mean of (R - R_random) / "
                                        "(R_best_law - R_random); stratified bootstrap 95 % "
@@ -810,7 +813,7 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
         card["scenarios"][sc]["scale"] = {"summary": summary, "not_applicable": na}
 
     # summary (placed after the budget), with the update-budget parity ---------------------------
-    card["parity"] = parity(per_task, np.random.default_rng(1))
+    card["parity"] = parity(per_task)
     at = md.index(f"## Results at n = {n0}")
     md[at:at] = (_parity_lines(card["parity"], budget) + _headline(card, scenarios)
                  + _summary_tables(card, scenarios, labels, ns, n0))
