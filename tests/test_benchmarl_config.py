@@ -92,3 +92,25 @@ def test_masac_fingerprint_records_alpha_and_tau_only_off_their_defaults():
         **base, "sac_share_param_critic": False}
     ppo, _ = _fingerprints(Args(sac_alpha_init=0.1), {**job, "algorithm": "mappo"})
     assert ppo == _fingerprints(Args(), {**job, "algorithm": "mappo"})[0]
+
+
+def test_gnn_layer_is_in_a_gnn_runs_fingerprint_only_off_gatv2_and_builds_that_layer(tmp_path):
+    """The GNN runs trained before --gnn-layer (GATv2) keep their fingerprints; another layer,
+    the default included, retrains the GNN runs and no MLP run, and the experiment's policy
+    holds that layer."""
+    job = {"scenario": "aggregation", "algorithm": "ippo", "model": "gnn", "seed": 0,
+           "task_kwargs": {}}
+    base, _ = _fingerprints(Args(gnn_layer="gatv2"), job)
+    assert "gnn_layer" not in base
+    assert Args().gnn_layer == "transformer"
+    assert _fingerprints(Args(), job)[0] == {**base, "gnn_layer": "transformer"}
+    mlp = {**job, "model": "mlp"}
+    assert _fingerprints(Args(gnn_layer="gatv2"), mlp)[0] == _fingerprints(Args(), mlp)[0]
+    with pytest.raises(ValueError, match="--gnn-layer must be one of gatv2, graphconv"):
+        _resolve(Args(models="gnn", gnn_layer="gat"))
+    assert _resolve(Args(models="mlp", gnn_layer="gat")).gnn_layer == "gat"  # not read
+    args = _quick()
+    exp = br._experiment("ippo", "gnn", "aggregation", _train_kwargs(args, "aggregation"), 0,
+                         args, tmp_path, 100, policy_only=True)
+    layers = {type(m).__name__ for m in exp.policy.modules()}
+    assert "TransformerConv" in layers and "GATv2Conv" not in layers

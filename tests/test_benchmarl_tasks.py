@@ -14,7 +14,7 @@ from benchmarl.experiment import Experiment, ExperimentConfig  # noqa: E402
 from benchmarl.models import MlpConfig  # noqa: E402
 
 import swarm_marl  # noqa: E402
-from swarm_marl.envs.benchmarl_tasks import SwarmTask, gnn_config, radius_edges  # noqa: E402
+from swarm_marl.envs.benchmarl_tasks import GNN_LAYERS, SwarmTask, gnn_config, radius_edges  # noqa: E402
 from swarm_marl.scenarios import get_scenario  # noqa: E402
 from swarm_marl.scenarios.rendezvous import LEARNER_MESSAGE_BOUND  # noqa: E402
 
@@ -101,14 +101,52 @@ def test_algorithm_trains_on_every_scenario(name, algo, tmp_path):
     assert all(torch.isfinite(p).all() for p in after)
 
 
-def test_gnn_policy_trains_on_the_visibility_graph(tmp_path):
+@pytest.mark.parametrize("layer", GNN_LAYERS)
+def test_gnn_policy_trains_on_the_visibility_graph(layer, tmp_path):
     task = SwarmTask.AGGREGATION.get_task({"n_agents": 4, "max_cycles": 15})
     exp = Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
-                     model_config=gnn_config(3.0), critic_model_config=MlpConfig.get_from_yaml(),
-                     seed=0, config=_config(tmp_path))
+                     model_config=gnn_config(3.0, layer=layer),
+                     critic_model_config=MlpConfig.get_from_yaml(), seed=0,
+                     config=_config(tmp_path))
+    before = [p.detach().clone() for p in exp.policy.parameters()]
     exp.run()
     assert exp.total_frames >= 120
-    assert all(torch.isfinite(p).all() for p in exp.policy.parameters())
+    after = list(exp.policy.parameters())
+    assert any(not torch.equal(a, b) for a, b in zip(after, before))
+    assert all(torch.isfinite(p).all() for p in after)
+
+
+@pytest.mark.parametrize("layer", GNN_LAYERS)
+def test_a_gnn_robot_hears_the_robots_it_sees_and_no_other(layer, tmp_path):
+    """Every layer of gnn_config is local: robot 0's action distribution changes with the
+    observation of a robot inside the visibility radius and not with one outside it."""
+    task = SwarmTask.AGGREGATION.get_task({"n_agents": 4, "max_cycles": 15})
+    exp = Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
+                     model_config=gnn_config(3.0, layer=layer),
+                     critic_model_config=MlpConfig.get_from_yaml(), seed=0,
+                     config=_config(tmp_path))
+    td = exp.test_env.reset()
+    pos = torch.tensor([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [50.0, 50.0]])
+    td["agents", "pos"] = pos.expand_as(td["agents", "pos"]).clone()
+
+    def loc(td):
+        with torch.no_grad():
+            return exp.policy(td.clone())["agents", "loc"]
+
+    base = loc(td)
+    for robot, heard in ((1, True), (3, False)):
+        other = td.clone()
+        other["agents", "observation"][..., robot, :] += 1.0
+        out = loc(other)
+        assert not torch.equal(out[..., robot, :], base[..., robot, :])
+        assert torch.equal(out[..., 0, :], base[..., 0, :]) is not heard, (robot, layer)
+
+
+def test_gnn_config_names_its_layers():
+    assert gnn_config(3.0).gnn_class.__name__ == "TransformerConv"
+    assert gnn_config(3.0, layer="gatv2").gnn_class.__name__ == "GATv2Conv"
+    with pytest.raises(ValueError, match="layer must be one of gatv2, graphconv, transformer"):
+        gnn_config(3.0, layer="gcn")
 
 
 @pytest.mark.parametrize("algo", ["mappo", "ippo"])

@@ -17,11 +17,12 @@ ROOT = Path(__file__).resolve().parents[1]
 CARD = ROOT / "results" / "card"
 #: the options the committed card was made with, where they are no longer the card's defaults
 #: (v0 scenarios, 200-step episodes; it predates the JAX cells and the no-communication ablation,
-#: and its MAPPO/IPPO ran BenchMARL's PPO settings, before the SB3-comparable update budget)
+#: its MAPPO/IPPO ran BenchMARL's PPO settings, before the SB3-comparable update budget, and its
+#: GNN policies a GATv2 layer)
 COMMITTED = ["--scenario-version", "0", "--max-cycles", "200", "--jax-seeds", "0",
              "--no-comm-ablation", "--ppo-minibatch", "400", "--ppo-lambda", "0.9",
              "--ppo-clip-grad", "5", "--ppo-tanh-normal", "--no-ppo-orthogonal-init",
-             "--no-ppo-state-independent-std", "--adam-eps", "1e-6"]
+             "--no-ppo-state-independent-std", "--adam-eps", "1e-6", "--gnn-layer", "gatv2"]
 SECTIONS = ("## Summary", "## Results at n", "## Aggregate score", "## Scale generalization")
 
 pytestmark = pytest.mark.skipif(not (CARD / "card.json").exists(), reason="no committed card")

@@ -214,18 +214,42 @@ def _gnn_classes():
     return SwarmGnn, SwarmGnnConfig
 
 
-def gnn_config(visibility_radius: float, dim: int = 2, **overrides: Any):
+#: the message-passing layers :func:`gnn_config` builds (``layer=``), each one PyG class
+GNN_LAYERS = ("gatv2", "graphconv", "transformer")
+
+
+def gnn_config(visibility_radius: float, dim: int = 2, layer: str = "transformer",
+               **overrides: Any):
     """BenchMARL GNN config for a decentralized policy on the visibility graph.
 
     Edges join robots within ``visibility_radius`` (built from ``("agents", "pos")`` at every
-    forward pass), edge features are the relative positions and their norm (``GATv2Conv``
-    takes edge features), and the absolute positions are kept out of the node features, so
-    every robot's output depends only on its own observation and those of the robots it sees.
-    """
-    from torch_geometric.nn.conv import GATv2Conv
+    forward pass) and the absolute positions are kept out of the node features, so every
+    robot's output depends only on its own observation and those of the robots it sees.
+    ``layer`` picks the message passing (BenchMARL passes the relative positions and their norm
+    as edge features to the layers that take them):
 
+    * ``"gatv2"`` (``GATv2Conv``): a robot's output is an attention-weighted *average* of the
+      transformed features of itself and its neighbours; the edge features enter the attention
+      weights only;
+    * ``"graphconv"`` (``GraphConv``, BenchMARL's default layer, mean aggregation):
+      ``W1 x_i + W2 mean_j x_j``, no edge features;
+    * ``"transformer"`` (``TransformerConv``, the default): ``W1 x_i + sum_j a_ij (W2 x_j +
+      W3 e_ij)``: a robot's own features pass through their own weight and the relative
+      positions enter the messages.
+
+    With an MLP head, IPPO on ``aggregation`` (seed 100, 130,000 frames) learns with the
+    transformer and graphconv layers and not with gatv2, whose averaging mixes a robot's own
+    observation into its neighbours' (docs/tuning.md, seventh pass).
+    """
+    from torch_geometric.nn import conv
+
+    if layer not in GNN_LAYERS:
+        raise ValueError(f"layer must be one of {', '.join(GNN_LAYERS)}, got {layer!r}")
+    gnn_class, gnn_kwargs = {"gatv2": (conv.GATv2Conv, {}),
+                             "graphconv": (conv.GraphConv, {"aggr": "mean"}),
+                             "transformer": (conv.TransformerConv, {})}[layer]
     _, config_cls = _gnn_classes()
-    kw = dict(topology="from_pos", self_loops=False, gnn_class=GATv2Conv, gnn_kwargs={},
+    kw = dict(topology="from_pos", self_loops=False, gnn_class=gnn_class, gnn_kwargs=gnn_kwargs,
               position_key="pos", pos_features=dim, velocity_key=None, vel_features=0,
               exclude_pos_from_node_features=True, edge_radius=float(visibility_radius))
     kw.update(overrides)

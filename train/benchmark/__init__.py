@@ -18,8 +18,10 @@ One run per scenario × algorithm × model × training seed (``--seeds``, defaul
   :class:`swarm_marl.envs.benchmarl_tasks.SwarmTask` on the native TorchRL env), each with two
   policies: ``mlp`` (BenchMARL's ``MlpConfig``) and ``gnn``
   (:func:`swarm_marl.envs.benchmarl_tasks.gnn_config` at the scenario's visibility radius: a
-  GATv2 layer on the visibility graph built from ``("agents", "pos")``, followed by a per-robot
-  MLP head, ``--gnn-head``). The critics are MLPs (centralised for MAPPO and MASAC, local for
+  ``--gnn-layer`` layer, by default ``TransformerConv``, on the visibility graph built from
+  ``("agents", "pos")``, followed by a per-robot MLP head, ``--gnn-head``; the v0 card's GATv2
+  layer averages a robot's own observation into its neighbours' and does not learn,
+  docs/tuning.md's seventh pass). The critics are MLPs (centralised for MAPPO and MASAC, local for
   IPPO). Parameters are shared by all robots, so one policy serves any n.
 * ``sb3_ppo`` (model ``mlp`` only): the existing :mod:`train.ppo` route (Stable-Baselines3, one
   policy for every robot), the continuity row with the project's earlier results.
@@ -58,8 +60,8 @@ best ranked law), and a run that pays cost
 on a task its best law solves at zero cost scores at most 1 there (``card.safe_score``), so a
 policy that breaks the safety constraint is never presented as beating a law that keeps it.
 
-Why the GNN has a head: ``gnn_config``'s bare GATv2 layer (``--gnn-head ''``) maps the
-observation linearly to the action distribution's parameters; on ``rendezvous`` (the ``round``
+Why the GNN has a head: ``gnn_config``'s bare layer (``--gnn-head ''``; measured with GATv2)
+maps the observation linearly to the action distribution's parameters; on ``rendezvous`` (the ``round``
 counter up to 200, 9 × 35 message entries) the first MAPPO iteration drives its weights to NaN.
 With the Tanh MLP head (as in the MLP policy) every scenario trains.
 

@@ -119,9 +119,15 @@ class Args:
     mlp_cells: str = "64,64"
     """hidden layers of the MLP policies and of every critic (SB3's net_arch, train.jax_ppo's
     --hidden)"""
+    gnn_layer: str = "transformer"
+    """the GNN policies' message-passing layer (swarm_marl.envs.benchmarl_tasks.gnn_config):
+    transformer (a robot's own features through their own weight, relative positions in the
+    messages), graphconv (BenchMARL's default layer, mean aggregation) or gatv2 (an
+    attention-weighted average of a robot's and its neighbours' features: the v0 card's, which
+    does not learn at the card's budget; docs/tuning.md, seventh pass)"""
     gnn_head: str = "64,64"
-    """hidden layers of the per-robot MLP head after the GNN layer ('': gnn_config's bare GATv2
-    layer, whose linear logits overflow the squashed Gaussian to NaN on rendezvous)"""
+    """hidden layers of the per-robot MLP head after the GNN layer ('': gnn_config's bare layer;
+    GATv2's whose linear logits overflow the squashed Gaussian to NaN on rendezvous)"""
     ppo_epochs: int = 10
     """MAPPO/IPPO passes over each batch (BenchMARL's on_policy_n_minibatch_iters)"""
     ppo_minibatch: int = 50
@@ -216,6 +222,9 @@ MASAC_DEFAULTS = {"sac_alpha_init": 1.0, "sac_tau": 0.005, "sac_share_param_crit
 #: run's training fingerprint records them only where the options leave these
 PPO_DEFAULTS = {"ppo_orthogonal_init": False, "ppo_state_independent_std": False,
                 "adam_eps": 1e-6}
+#: the GNN policies' options added after GNN runs were trained (with these values): a GNN run's
+#: training fingerprint records them only where the options leave these
+GNN_DEFAULTS = {"gnn_layer": "gatv2"}
 #: the options of TRAIN_KEYS an SB3 run does not read (BenchMARL's), left out of its fingerprint
 SB3_IGNORES = ("n_envs", "frames_per_batch", "curve_points", "curve_episodes", "gnn_head",
                "ppo_epochs", "ppo_minibatch", "ppo_lambda", "ppo_normalize_advantage",
@@ -260,6 +269,12 @@ def _resolve(args: Args, given: frozenset[str] | None = None) -> Args:
 
         for algo in JAX_ALGORITHMS:
             check_args(jax_args(args, SCENARIOS[0], algo, [0], "."))
+    if "gnn" in _list(args.models):
+        from swarm_marl.envs.benchmarl_tasks import GNN_LAYERS
+
+        if args.gnn_layer not in GNN_LAYERS:
+            raise ValueError(f"--gnn-layer must be one of {', '.join(GNN_LAYERS)}, got "
+                             f"{args.gnn_layer!r}")
     if not args.adam_eps > 0:  # also NaN
         raise ValueError(f"--adam-eps must be > 0, got {args.adam_eps}")
     if args.max_cycles is not None and args.max_cycles < 1:
@@ -384,7 +399,9 @@ def _fingerprints(args: Args, job: dict) -> tuple[dict, dict]:
     # recorded where they leave BenchMARL's values, so runs trained before the options keep
     # their fingerprints
     defaults = {"masac": MASAC_DEFAULTS, "mappo": PPO_DEFAULTS, "ippo": PPO_DEFAULTS}
-    for k, default in defaults.get(job["algorithm"], {}).items():
+    defaults = {**defaults.get(job["algorithm"], {}),
+                **(GNN_DEFAULTS if job["model"] == "gnn" else {})}
+    for k, default in defaults.items():
         if getattr(args, k) != default:
             train[k] = getattr(args, k)
     return train, ev
