@@ -223,6 +223,33 @@ def test_no_train_writes_a_partial_card_from_the_finished_runs(card, tmp_path):
     assert "mappo/gnn" in md.split("## aggregation")[1].split("## ")[0]
 
 
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="flock")
+def test_a_run_another_card_is_training_is_left_to_it(card, tmp_path):
+    # two card processes on one --out: the one that holds a run's lock trains it, the other
+    # leaves it pending instead of training it into the same folder at the same time
+    import fcntl
+
+    out, _ = card
+    copy = tmp_path / "card"
+    shutil.copytree(out, copy)
+    name = "aggregation__mappo_gnn__0"
+    shutil.rmtree(copy / "runs" / name)
+    argv = ["--quick", "--out", str(copy), "--quiet", "--jobs", "1", "--scenarios",
+            "aggregation", "--algorithms", "mappo", "--models", "gnn"]
+    lock = copy / "runs" / ".locks" / f"{name}.lock"
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock, "a") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)  # the other card's claim
+        res = bm.main(argv)
+        assert res["counts"]["busy"] == 1 and res["counts"]["trained"] == 0
+        assert not (copy / "runs" / name / "result.json").exists()
+        assert json.loads((copy / "card.json").read_text())["pending_runs"] == [name]
+        assert "another process on this folder was training them" in (copy / "card.md").read_text()
+    res = bm.main(argv)  # the lock is gone with its holder
+    assert res["counts"]["trained"] == 1 and "busy" not in res["counts"]
+    assert (copy / "runs" / name / "result.json").exists()
+
+
 def test_policy_wrapper_acts_as_the_benchmarl_policy(tmp_path):
     """The PettingZoo-side wrapper gives the actions BenchMARL's own policy gives on the TorchRL
     env's observation of the same seeded start (MLP and GNN)."""

@@ -201,7 +201,10 @@ training raises (e.g. NaN actions) is recorded as failed, listed in ``card.md`` 
 rerun (delete its folder to try again); the card goes on. Every file is written atomically
 (:mod:`train.common_io`). ``--no-train`` writes the card from the runs finished so far, without
 training the others (listed in ``card.md`` as pending): a long card can be read while it runs,
-e.g. from another process on the same ``--out``.
+e.g. from another process on the same ``--out``. A process trains a run (or a JAX cell) only
+while it holds the run's lock (``runs/.locks/<name>.lock``, an ``flock`` the OS drops with the
+process): two cards on one ``--out`` never train one run at once; the second lists the run as
+pending and reads it in on its next invocation.
 
 ``--quick`` replaces every option left at its default by a tiny value (:data:`QUICK`: 2 seeds,
 4 robots, 10-step episodes, 2 iterations of 100 frames, 2 evaluation episodes, scale n = 4, 8;
@@ -226,10 +229,12 @@ processes and :func:`main`; ``python -m train.benchmark`` runs :func:`main`.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -461,14 +466,45 @@ def _run_jax(job: dict, args: Args, out: Path, work: bool = True
     return outcomes
 
 
+@contextlib.contextmanager
+def _claim(out: Path, name: str) -> Iterator[Path | None]:
+    """Hold the lock of the run (or JAX cell) ``name`` of the card ``out``: an exclusive
+    ``flock`` on ``runs/.locks/<name>.lock`` for as long as this process trains and evaluates it.
+    Yields the lock's path, or None when another process holds it (two cards on one ``--out``
+    must not train one run at once). The OS drops the lock with the process that held it, so a
+    stopped card leaves nothing to clean up. Where ``fcntl`` is missing (Windows) nothing is
+    locked."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not on Linux
+        yield out / "runs"
+        return
+    path = out / "runs" / ".locks" / f"{name}.lock"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            yield None
+            return
+        try:
+            yield path
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def _task(kind: str, item: Any, args: Args, out: Path, work: bool = True) -> Any:
     """One unit of the card's work: ``("analytic", scenario)``, ``("run", job)`` or ``("jax",
-    job)`` (a list of ``(result, done)``, one per seed) (``work``: as :func:`_run`'s)."""
+    job)`` (a list of ``(result, done)``, one per seed) (``work``: as :func:`_run`'s). A run
+    another process is training (:func:`_claim`) is left to it: ``(None, "busy")``."""
     if kind == "analytic":
         return _analytic(item, args, out, work)
-    if kind == "jax":
-        return _run_jax(item, args, out, work)
-    return _run(item, args, out, work)
+    if not work:
+        return (_run_jax if kind == "jax" else _run)(item, args, out, False)
+    with _claim(out, item["name"]) as lock:
+        if lock is None:
+            return [(None, "busy")] * len(item["names"]) if kind == "jax" else (None, "busy")
+        return (_run_jax if kind == "jax" else _run)(item, args, out)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -498,9 +534,12 @@ def main(argv: list[str] | None = None) -> dict:
     pending: list[str] = []
 
     def record_run(name: str, result: dict | None, done: str) -> None:
-        counts[done] += 1
-        if done == "pending":
+        counts[done] = counts.get(done, 0) + 1  # "busy" only where a run was
+        if done in ("pending", "busy"):
             pending.append(name)
+            if done == "busy" and not args.quiet:
+                line = f"{name}: another process is training it (runs/.locks); pending here"
+                (bar.write if bar is not None else lambda t: print(t, file=sys.stderr))(line)
             return
         if "failed" not in result:  # what the run's update budget is (a function of Args)
             result["update_budget"] = update_budget(args, result["algorithm"], result["scenario"])

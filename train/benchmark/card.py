@@ -646,7 +646,10 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
     if invocation.get("pending"):
         md += [f"**The card is partial: {len(invocation['pending'])} of "
                f"{len(invocation['pending']) + len(results) + len(failed)} runs are not trained "
-               "yet** (written with `--no-train`; the same command without it trains them):", "",
+               "yet** (" + ("another process on this folder was training them; the same command "
+                            "reads them in once it has finished" if invocation.get("busy") else
+                            "written with `--no-train`; the same command without it trains them")
+               + "):", "",
                ", ".join(f"`{name}`" for name in invocation["pending"]), ""]
     if failed:
         md += [f"**{len(failed)} runs failed** (not in the tables; delete a run's folder under "
