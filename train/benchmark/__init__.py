@@ -21,8 +21,8 @@ One run per scenario × algorithm × model × training seed (``--seeds``, defaul
   ``--gnn-layer`` layer, by default ``TransformerConv``, on the visibility graph built from
   ``("agents", "pos")``, followed by a per-robot MLP head, ``--gnn-head``; the v0 card's GATv2
   layer averages a robot's own observation into its neighbours' and does not learn,
-  docs/tuning.md's seventh pass). The critics are MLPs (centralised for MAPPO and MASAC, local for
-  IPPO). Parameters are shared by all robots, so one policy serves any n.
+  docs/tuning.md's seventh pass). The critics are MLPs (centralised for MAPPO and MASAC, local
+  for IPPO). Parameters are shared by all robots, so one policy serves any n.
 * ``sb3_ppo`` (model ``mlp`` only): the existing :mod:`train.ppo` route (Stable-Baselines3, one
   policy for every robot), the continuity row with the project's earlier results.
 * ``jax_ippo``, ``jax_mappo`` (model ``mlp`` only): :mod:`train.jax_ppo` (docs/jax.md), PPO in
@@ -61,8 +61,9 @@ on a task its best law solves at zero cost scores at most 1 there (``card.safe_s
 policy that breaks the safety constraint is never presented as beating a law that keeps it.
 
 Why the GNN has a head: ``gnn_config``'s bare layer (``--gnn-head ''``; measured with GATv2)
-maps the observation linearly to the action distribution's parameters; on ``rendezvous`` (the ``round``
-counter up to 200, 9 × 35 message entries) the first MAPPO iteration drives its weights to NaN.
+maps the observation linearly to the action distribution's parameters; on ``rendezvous`` (the
+``round`` counter up to 200, 9 × 35 message entries) the first MAPPO iteration drives its
+weights to NaN.
 With the Tanh MLP head (as in the MLP policy) every scenario trains.
 
 Budget and training settings

@@ -62,7 +62,8 @@ def _mlp(args: Args, cells: str | None = None):
 
 def _gnn(args: Args, visibility_radius: float):
     """:func:`~swarm_marl.envs.benchmarl_tasks.gnn_config` (an ``args.gnn_layer`` layer on the
-    visibility graph), followed by a per-robot MLP head of ``args.gnn_head`` cells (Tanh) unless empty."""
+    visibility graph), followed by a per-robot MLP head of ``args.gnn_head`` cells (Tanh)
+    unless empty."""
     from benchmarl.models import SequenceModelConfig
 
     from swarm_marl.envs.benchmarl_tasks import gnn_config

@@ -127,7 +127,7 @@ class Args:
     does not learn at the card's budget; docs/tuning.md, seventh pass)"""
     gnn_head: str = "64,64"
     """hidden layers of the per-robot MLP head after the GNN layer ('': gnn_config's bare layer;
-    GATv2's whose linear logits overflow the squashed Gaussian to NaN on rendezvous)"""
+    with GATv2 its linear logits overflow the squashed Gaussian to NaN on rendezvous)"""
     ppo_epochs: int = 10
     """MAPPO/IPPO passes over each batch (BenchMARL's on_policy_n_minibatch_iters)"""
     ppo_minibatch: int = 50
