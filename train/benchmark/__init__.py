@@ -43,8 +43,8 @@ One run per scenario × algorithm × model × training seed (``--seeds``, defaul
   ``consensus_rendezvous``.
 
 Every run of a scenario sees the same environment: the scenario's latest version
-(``--scenario-version`` only rewrites an earlier version's card from its finished runs: the
-committed card is the v0 card, trained at 200 steps), ``n_agents`` robots (default 10),
+(``--scenario-version`` only rewrites an earlier version's card from its finished runs: e.g.
+the v0 card in ``results/card_v0``, trained at 200 steps), ``n_agents`` robots (default 10),
 ``max_cycles`` steps per episode (default: the scenario's own horizon, which its best law
 finishes within), ``max_neighbors`` = ``min(n_agents - 1, 16)`` neighbour slots, the
 scenario's other defaults, and on ``rendezvous`` ``message_bound=10``
