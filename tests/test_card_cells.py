@@ -203,8 +203,10 @@ def test_gradient_steps_per_frame_of_every_cell():
     # 2.5 x 1.3M agent-steps (the JAX cells' budget) rounded up to whole updates of 20,480
     assert jx["updates"] == 160
     # twice that on the horizon-1000 tasks, at the same rate
-    jo = ub(args, "jax_ippo", "obstacles")
+    jo = ub(args, "jax_ippo", "path_following")
     assert jo["updates"] == 320 and jo["grad_steps_per_frame"] == jx["grad_steps_per_frame"]
+    # four times on obstacles (JAX MAPPO still rose by 22.5 % of its range at twice)
+    assert ub(args, "jax_mappo", "obstacles")["updates"] == 640
     tuned = bm.Args(jax_args="--epochs 10 --minibatches 32")
     assert ub(tuned, "jax_mappo")["grad_steps_per_frame"] == 320 / 2048
     with pytest.raises(ValueError, match="no update budget"):
@@ -274,10 +276,10 @@ def test_the_jax_budget_follows_frames_unless_given():
     assert config.jax_frames(bm.Args(), "aggregation") == 325_000
     assert config.jax_frames(bm.Args(), "rendezvous") == 325_000
     # the horizon-1000 tasks get twice the budget (they still rose at 325,000)
-    assert config.jax_frames(bm.Args(), "obstacles") == 650_000
+    assert config.jax_frames(bm.Args(), "obstacles") == 1_300_000
     assert config.jax_frames(bm.Args(), "path_following") == 650_000
     assert config.jax_frames(bm.Args(frames=10_000), "aggregation") == 25_000
-    assert config.jax_frames(bm.Args(frames=10_000), "obstacles") == 50_000
+    assert config.jax_frames(bm.Args(frames=10_000), "obstacles") == 100_000
     assert set(config.JAX_BUDGET_FACTOR) == set(config.SCENARIOS)
     # a scenario registered by a user gets the default factor, not a KeyError
     assert config.jax_frames(bm.Args(frames=10_000), "my_scenario") == 25_000
@@ -285,9 +287,9 @@ def test_the_jax_budget_follows_frames_unless_given():
         assert config.jax_frames(bm.Args(frames=10_000, jax_frames=7), sc) == 7
     args = bm._resolve(bm.parse_args(bm.Args, []))
     assert config.jax_args(args, "obstacles", "jax_mappo", [0], "/tmp/x").total_agent_steps \
-        == 6_500_000
+        == 13_000_000
     assert card_module._jax_budget_text(args, ["aggregation", "obstacles"]) == \
-        "325000 on aggregation, 650000 on obstacles"
+        "325000 on aggregation, 1300000 on obstacles"
     assert card_module._jax_budget_text(args, ["aggregation", "rendezvous"]) == "325000"
     args = bm._resolve(bm.parse_args(bm.Args, ["--jax-frames", "400000"]))
     assert config.jax_args(args, "aggregation", "jax_ippo", [0], "/tmp/x").total_agent_steps \

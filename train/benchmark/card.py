@@ -353,7 +353,7 @@ def _update_cells(budgets: list[dict]) -> tuple[str, str]:
 
 def _jax_budget_text(args: Args, scenarios: list[str]) -> str:
     """The JAX cells' frames per run: one number where every scenario of the card has the same,
-    else the budget of each (``325000 on aggregation, 650000 on obstacles``)."""
+    else the budget of each (``325000 on aggregation, 1300000 on obstacles``)."""
     budgets = {sc: jax_frames(args, sc) for sc in scenarios}
     if len(set(budgets.values())) == 1:
         return str(next(iter(budgets.values())))
