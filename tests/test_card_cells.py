@@ -202,7 +202,7 @@ def test_gradient_steps_per_frame_of_every_cell():
     assert jx["grad_steps_per_frame"] == 4 * 64 / 2048 == 0.125
     # 2.5 x 1.3M agent-steps (the JAX cells' budget) rounded up to whole updates of 20,480
     assert jx["updates"] == 160
-    # twice that on the horizon-1000 tasks, at the same rate
+    # twice that on path_following (horizon 1000), at the same rate
     jo = ub(args, "jax_ippo", "path_following")
     assert jo["updates"] == 320 and jo["grad_steps_per_frame"] == jx["grad_steps_per_frame"]
     # four times on obstacles (JAX MAPPO still rose by 22.5 % of its range at twice)
@@ -275,7 +275,8 @@ def test_comm_effect_says_whether_messages_beat_none():
 def test_the_jax_budget_follows_frames_unless_given():
     assert config.jax_frames(bm.Args(), "aggregation") == 325_000
     assert config.jax_frames(bm.Args(), "rendezvous") == 325_000
-    # the horizon-1000 tasks get twice the budget (they still rose at 325,000)
+    # path_following gets twice the budget (it still rose at 325,000), obstacles four times
+    # (JAX MAPPO still rose at 650,000)
     assert config.jax_frames(bm.Args(), "obstacles") == 1_300_000
     assert config.jax_frames(bm.Args(), "path_following") == 650_000
     assert config.jax_frames(bm.Args(frames=10_000), "aggregation") == 25_000
