@@ -52,6 +52,18 @@ def _curve(label: str) -> dict:
     return {}  # an evaluation-only cell has no curve
 
 
+def _eval_curve(label: str, task: str) -> dict:
+    """train.jax_ppo's evaluation curve (deterministic policy after every chunk), recorded
+    beside the training curve: the card judges and draws it instead. Here on rendezvous only,
+    rising +0.3 per frame (+6 over the last 20 frames: 6 % of the gap, flagged) where the
+    training episodes are flat."""
+    if (label, task) == ("jax_ippo/mlp", "rendezvous"):
+        return {"frames": FRAMES, "return": [-80 + 0.3 * f for f in FRAMES],
+                "success": [0.0] * len(FRAMES), "cost": [0.0] * len(FRAMES),
+                "kind": "evaluation: the deterministic policy (clipped mean) after every chunk"}
+    return {}
+
+
 def _episodes(policy: str, ret: float, cost: float, k: int = 2) -> list[dict]:
     return [{"policy": policy, "seed": 1000 + i, "return": float(ret), "cost": float(cost),
              "success": float(cost == 0 and ret >= 0)} for i in range(k)]
@@ -92,6 +104,8 @@ def _results(out: Path) -> list[dict]:
                                    "agent_steps_per_grad_step": batch * N}}
             if _curve(label):
                 r["curve"] = _curve(label)
+            if _eval_curve(label, task):
+                r["eval_curve"] = _eval_curve(label, task)
             if algorithm.startswith("jax_"):
                 r.update(program_wall_s=PROGRAM_S[task], trained_with_seeds=list(range(len(runs))))
             results.append(r)
@@ -272,11 +286,16 @@ def test_the_plateau_figure_per_cell_and_task(card):
     assert not flat["ippo/mlp"]["rendezvous"]["flag"]
     assert flat["jax_ippo/mlp"]["aggregation"]["fraction"] == pytest.approx(0.0, abs=1e-12)
     assert flat["jax_ippo/mlp"]["aggregation"]["curve"] == "training"
+    # where a JAX run records its evaluation curve, that curve is judged, not the training one
+    assert flat["jax_ippo/mlp"]["rendezvous"]["fraction"] == pytest.approx(0.06)
+    assert flat["jax_ippo/mlp"]["rendezvous"]["curve"] == "evaluation"
+    assert flat["jax_ippo/mlp"]["rendezvous"]["flag"]
     assert "mappo/mlp+nocomm" not in flat  # no curve
     table = _section(md, "### Plateau: the last 20 % of training")
     assert _row(table, "mappo/mlp")[1:] == ["evaluation", "**+10.0 %**", "**+10.0 %**"]
-    assert _row(table, "jax_ippo/mlp")[1:] == ["*training*", "+0.0 %", "+0.0 %"]
-    assert "Still learning (≥ 5 %): mappo/mlp on aggregation, mappo/mlp on rendezvous." in md
+    assert _row(table, "jax_ippo/mlp")[1:] == ["evaluation, *training*", "+0.0 %", "**+6.0 %**"]
+    assert ("Still learning (≥ 5 %): mappo/mlp on aggregation, mappo/mlp on rendezvous, "
+            "jax_ippo/mlp on rendezvous.") in md
 
 
 def test_card_json_holds_every_runs_success_cost_return_and_curve(card):
@@ -289,7 +308,7 @@ def test_card_json_holds_every_runs_success_cost_return_and_curve(card):
             assert rec["success"] == float(cost == 0 and ret >= 0)
             assert rec["normalised_return"] == pytest.approx(
                 min((ret + 100) / 100, 1.0) if cost else (ret + 100) / 100)
-            assert rec["curve"] == (_curve(label) or None)
+            assert rec["curve"] == (_eval_curve(label, task) or _curve(label) or None)
     # the keys the committed card's readers use are still there
     assert {"summary", "laws", "best_law", "normalised_return", "starts", "scale"} <= \
         set(data["scenarios"]["aggregation"])

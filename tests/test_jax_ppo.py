@@ -120,6 +120,95 @@ def test_same_seed_same_params_and_an_interrupted_run_resumes_to_them(trained, t
     assert not np.array_equal(a0["actor/Dense_0/kernel"], a1["actor/Dense_0/kernel"])
 
 
+def test_the_evaluation_curve_is_the_saved_policy_on_its_fixed_episodes(trained):
+    """After every chunk the deterministic policy plays the same --curve-episodes episodes
+    (jax_env starts from PRNGKey(1000)); the last point is the saved policy replayed here on
+    those starts with jax_env and the numpy forward pass."""
+    import jax
+
+    out, results = trained
+    args = jax_ppo.Args()
+    for res in results:
+        ev = res["eval_curve"]
+        assert ev["episodes"] == args.curve_episodes == 10
+        assert ev["agent_steps"] == [160, 320] and ev["frames"] == [40, 80]
+        assert len(ev["return"]) == len(ev["success"]) == len(ev["cost"]) == 2
+        assert res["train_fp"]["curve_episodes"] == 10
+        run = out / f"aggregation__jax_ippo_mlp__{res['seed']}"
+        policy = jax_policy.load(run)
+        env = jax_ppo.make_env(jax_ppo.Args(n_agents=4, max_cycles=20,
+                                            env_kwargs=json.dumps(ENV)))
+        keys = jax.random.split(jax.random.PRNGKey(jax_ppo.EVAL_SEED0), 10)
+        step_keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(jax_ppo.EVAL_SEED0),
+                                                        1), 20)
+        returns, costs, successes = [], [], []
+        for e in range(10):
+            obs, state = env.reset(keys[e])
+            total = cost = 0.0
+            for t in range(20):
+                o = np.stack([np.asarray(obs[a]) for a in env.agents])
+                act = np.clip(policy(o), -1, 1)
+                k = jax.random.split(step_keys[t], 10)[e]
+                obs, state, rew, dones, infos = env.step_env(
+                    k, state, {a: act[i] for i, a in enumerate(env.agents)})
+                total += float(sum(rew[a] for a in env.agents)) / 4
+                cost += float(np.sum(infos["cost"]))
+                if bool(dones["__all__"]):
+                    successes.append(float(infos["success"][0]))
+                    break
+            returns.append(total)
+            costs.append(cost)
+        assert ev["return"][-1] == pytest.approx(np.mean(returns), rel=1e-4, abs=1e-4)
+        assert ev["cost"][-1] == pytest.approx(np.mean(costs), abs=1e-6)
+        assert ev["success"][-1] == pytest.approx(np.mean(successes))
+
+
+def test_the_evaluation_curve_does_not_change_training(trained, tmp_path):
+    """The curve's episodes have their own key: without them the same seed trains the same
+    weights, and only the record (the fingerprint, the curve) differs."""
+    out, _ = trained
+    res = jax_ppo.main(tiny(tmp_path, "--seeds", "0-1", "--eval-episodes", "0",
+                            "--curve-episodes", "0"))
+    for r in res:
+        assert "eval_curve" not in r and "curve_episodes" not in r["train_fp"]
+        name = f"aggregation__jax_ippo_mlp__{r['seed']}"
+        mine, theirs = params_of(tmp_path / name), params_of(out / name)
+        assert mine.keys() == theirs.keys()
+        for k in mine:
+            np.testing.assert_array_equal(mine[k], theirs[k], err_msg=k)
+
+
+def test_merge_moments_is_the_moments_of_the_pooled_sample():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(3.0, 2.0, 37), rng.normal(-1.0, 0.5, 11)
+    mean, var, count = jax_ppo.merge_moments(a.mean(), a.var(), len(a), b.mean(), b.var(), len(b))
+    both = np.concatenate([a, b])
+    assert (mean, var, count) == pytest.approx((both.mean(), both.var(), len(both)))
+
+
+def test_normalize_reward_counts_every_robot_step_and_keeps_raw_curves(tmp_path):
+    """--normalize-reward: its statistics count every robot-step that acted; the training curve
+    and the evaluation curve stay in raw rewards; it is in the fingerprint only when on."""
+    import jax
+
+    args = jax_ppo.Args(n_agents=4, max_cycles=20, env_kwargs=json.dumps(ENV), n_envs=2,
+                        rollout_steps=10, epochs=2, minibatches=2, hidden="16,16",
+                        total_agent_steps=320, chunks=2, normalize_reward=True)
+    fns = jax_ppo.make_train(args, jax_ppo.make_env(args))
+    runner = fns["init"](jax.random.PRNGKey(0))
+    assert float(runner.reward_norm.var) == 1.0
+    runner, _ = jax.jit(fns["chunk"])(runner)
+    # 2 updates x 10 steps x 2 swarms x 4 robots, none fails (plus the prior's 1e-4)
+    assert float(runner.reward_norm.count) == pytest.approx(160 + 1e-4)
+    assert float(runner.reward_norm.var) > 0
+    res = jax_ppo.main(tiny(tmp_path, "--seeds", "0-0", "--eval-episodes", "0",
+                            "--normalize-reward"))[0]
+    assert res["train_fp"]["normalize_reward"] is True
+    assert "normalize_reward" not in jax_ppo.train_fingerprint(jax_ppo.Args(), 0)
+    raw = [v for v in res["curve"]["return"] if v is not None]
+    assert raw and all(-1000 < v < 0 for v in raw + res["eval_curve"]["return"])
+
+
 def test_the_saved_policy_is_evaluated_by_train_evaluate(trained):
     out, results = trained
     run = out / "aggregation__jax_ippo_mlp__0"

@@ -6,7 +6,9 @@
 For every scenario, a panel: the training-episode return of every seed's run (the runs'
 ``result.json`` ``curve``: the mean return of the training episodes that ended in each update,
 stochastic actions; band: min–max over the seeds, line: their mean, over the updates where
-every seed ended an episode), the trained policies' deterministic return on their evaluation
+every seed ended an episode), where every run records one the evaluation curve (``eval_curve``:
+the deterministic policy after every chunk on the same fixed episodes; mean over the seeds),
+the trained policies' deterministic return on their evaluation
 episodes (dot: mean over seeds, bar: min–max) and the reference law's return on the same
 episodes (``Scenario.REFERENCE_LAW``, evaluated here with ``train.evaluate`` on the runs' own
 environment and evaluation seeds; dashed line). The table under the figure, printed, gives the
@@ -50,6 +52,15 @@ def _curves(results: list[dict]) -> tuple[np.ndarray, np.ndarray]:
     return steps[keep], ret[:, keep]
 
 
+def _eval_curves(results: list[dict]) -> tuple[np.ndarray, np.ndarray] | None:
+    """(agent-steps, returns (seeds, chunks)) of the runs' evaluation curves, or None where a
+    run has none (trained with ``--curve-episodes 0``, or before the option)."""
+    if not all(r.get("eval_curve") for r in results):
+        return None
+    return (np.asarray(results[0]["eval_curve"]["agent_steps"], float),
+            np.array([r["eval_curve"]["return"] for r in results], float))
+
+
 def _eval_returns(result: dict) -> list[float]:
     rows = result["episodes"][str(result["task_kwargs"]["n_agents"])]
     return [row["return"] for row in rows]
@@ -81,6 +92,10 @@ def plot(panels: list[dict], out: Path) -> Path:
                         label=f"min–max over {len(p['curves'])} seeds")
         ax.plot(x, p["curves"].mean(0), color="C0",
                 label="mean (training episodes, stochastic)")
+        if p.get("eval_curves") is not None:
+            xs, ys = p["eval_curves"]
+            ax.plot(xs / 1e6, ys.mean(0), color="C1", marker=".",
+                    label="mean (evaluation curve, deterministic, fixed episodes)")
         ax.axhline(np.mean(p["law_returns"]), color="k", ls="--",
                    label=f"{p['law']} (evaluation episodes)")
         final = np.asarray(p["final"])
@@ -113,6 +128,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         law, law_returns = _law_returns(scenario, results)
         final = [float(np.mean(_eval_returns(r))) for r in results]
         panels.append({"scenario": scenario, "steps": steps, "curves": curves, "final": final,
+                       "eval_curves": _eval_curves(results),
                        "law": law, "law_returns": law_returns,
                        "agent_steps": results[0]["agent_steps"]})
         print(f"{scenario}: {len(results)} seeds x {results[0]['agent_steps']} agent-steps; "

@@ -120,6 +120,10 @@ class Args:
     """entropy bonus coefficient"""
     max_grad_norm: float = 0.5
     """gradient-norm clip, of the policy's and of the critic's gradients apart"""
+    normalize_reward: bool = False
+    """divide the rewards the critic and the advantages see by the running standard deviation
+    of the discounted return (PureJaxRL's NormalizeVecReward; per seed, over every robot that
+    acts); the curves and the evaluation keep the raw rewards"""
     model: str = "mlp"
     """policy network (and IPPO's critic): mlp (dense layers on the flat observation) or
     deepsets (a shared encoder per neighbour slot, a masked sum over the slots, a dense head;
@@ -153,6 +157,10 @@ class Args:
     watchdog_s: float = 900.0
     """longest wait for the first chunk (compilation included); later chunks may take 20
     times the slowest one so far, at most this; 0: no watchdog"""
+    curve_episodes: int = 10
+    """episodes of the deterministic policy (the clipped mean) after every chunk, the same
+    episodes each time (jax_env starts drawn from PRNGKey(1000)): the run's evaluation curve
+    (``eval_curve``); 0: none"""
     eval_episodes: int = 10
     """evaluation episodes per seed after training (train.evaluate on the numpy env, seeds
     1000, 1001, ...); 0: none"""
@@ -200,8 +208,11 @@ def check_args(args: Args) -> None:
                          f"{args.gae_lambda}")
     if args.lr <= 0 or args.clip_eps <= 0 or args.max_grad_norm <= 0:
         raise ValueError("--lr, --clip-eps and --max-grad-norm must be > 0")
-    if args.devices < 0 or args.watchdog_s < 0 or args.eval_episodes < 0:
-        raise ValueError("--devices, --watchdog-s and --eval-episodes must be >= 0")
+    if args.devices < 0 or args.watchdog_s < 0 or args.eval_episodes < 0 or \
+            args.curve_episodes < 0:
+        raise ValueError("--devices, --watchdog-s, --eval-episodes and --curve-episodes must be "
+                         f">= 0, got {args.devices}, {args.watchdog_s}, {args.eval_episodes}, "
+                         f"{args.curve_episodes}")
     _hidden(args.hidden)
     _hidden(args.encoder, "--encoder")
     if not isinstance(json.loads(args.env_kwargs), dict):
@@ -269,6 +280,27 @@ class Runner(NamedTuple):
     ep_return: Any         # (E,) return so far of each swarm's episode (mean over robots)
     key: Any
     update: Any            # updates done
+    reward_norm: Any = None  # --normalize-reward: RewardNorm, else None (no leaves)
+
+
+class RewardNorm(NamedTuple):
+    """The running statistics of ``--normalize-reward`` (one seed)."""
+
+    ret: Any    # (E, N) discounted return so far of each robot's episode
+    mean: Any   # () running mean of ret over the robot-steps that acted
+    var: Any    # () running variance
+    count: Any  # () robot-steps counted
+
+
+def merge_moments(mean, var, count, b_mean, b_var, b_count):
+    """Mean, (population) variance and count of two samples from theirs (Chan et al.'s
+    parallel update, as PureJaxRL's running normalizers): ``--normalize-reward``'s running
+    statistics after one more batch. Works on numpy and jax arrays alike."""
+    total = count + b_count
+    delta = b_mean - mean
+    new_mean = mean + delta * b_count / total
+    new_var = (var * count + b_var * b_count + delta ** 2 * count * b_count / total) / total
+    return new_mean, new_var, total
 
 
 class Transition(NamedTuple):
@@ -488,8 +520,10 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
                   "log_std": jnp.full((act_dim,), args.log_std_init, jnp.float32),
                   "critic": critic.init(k_critic, jnp.zeros(((n * obs_dim) if mappo else obs_dim,)))}
         obs, env_state = jax.vmap(env.reset)(jax.random.split(k_env, E))
+        norm = (RewardNorm(jnp.zeros((E, n)), jnp.float32(0.0), jnp.float32(1.0),
+                           jnp.float32(1e-4)) if args.normalize_reward else None)
         return Runner(params, tx.init(params), env_state, stack(obs), jnp.ones((E, n), bool),
-                      jnp.zeros((E,)), key, jnp.int32(0))
+                      jnp.zeros((E,)), key, jnp.int32(0), norm)
 
     def rollout_step(runner: Runner, _):
         key, k_act, k_env, k_reset = jax.random.split(runner.key, 4)
@@ -512,12 +546,24 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
         env_state = jax.tree.map(pick, fresh_state, env_state)
         ep_return = runner.ep_return + jnp.sum(reward * runner.active, -1) / n
         boot = jnp.where(truncated, args.gamma * last_value, 0.0)
+        norm, scaled = runner.reward_norm, reward
+        if args.normalize_reward:  # the running std of the discounted return (Welford, merged)
+            ret = norm.ret * args.gamma + reward
+            w = runner.active.astype(jnp.float32)
+            b_count = jnp.maximum(w.sum(), 1.0)
+            b_mean = jnp.sum(ret * w) / b_count
+            b_var = jnp.sum((ret - b_mean) ** 2 * w) / b_count
+            new_mean, new_var, total = merge_moments(norm.mean, norm.var, norm.count,
+                                                     b_mean, b_var, b_count)
+            norm = RewardNorm(jnp.where(done, 0.0, ret), new_mean, new_var, total)
+            scaled = reward / jnp.sqrt(new_var + 1e-8)
         tr = Transition(runner.obs, action, log_prob(action, mean, log_std),
-                        values(runner.params, runner.obs), reward + boot, done, runner.active,
+                        values(runner.params, runner.obs), scaled + boot, done, runner.active,
                         end, ep_return)
         active = jnp.where(end[:, None], True, ~done)
         runner = runner._replace(env_state=env_state, obs=pick(fresh_obs, last), active=active,
-                                 ep_return=jnp.where(end, 0.0, ep_return), key=key)
+                                 ep_return=jnp.where(end, 0.0, ep_return), key=key,
+                                 reward_norm=norm)
         return runner, tr
 
     def gae(traj: Transition, last_value):
@@ -586,7 +632,48 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
     def chunk(runner: Runner):
         return jax.lax.scan(update, runner, None, per_chunk)
 
-    return {"init": init, "chunk": chunk, "actor": actor, "critic": critic, "policy": policy,
+    horizon = int(getattr(env, "max_cycles", 0) or getattr(env, "max_steps", 0))
+    if args.curve_episodes and horizon < 1:
+        raise ValueError(f"--curve-episodes needs an env with an episode length (max_cycles or "
+                         f"max_steps); {args.scenario} has none: use --curve-episodes 0")
+
+    def evaluate(params, key):
+        """The evaluation curve's point: the deterministic policy (the clipped mean, as the
+        card evaluates) on ``--curve-episodes`` episodes started from ``key``, each run to its
+        end (``horizon`` steps at most, nothing counted after it). Returns their mean
+        ``return`` (per robot, as the training curve's), ``success`` (the criterion on the
+        last step) and ``cost`` (robot-steps, as train.evaluate's). A pure function of
+        ``params``: training does not see it, its key is its own."""
+        C = max(args.curve_episodes, 1)
+        obs, state = jax.vmap(reset)(jax.random.split(key, C))
+
+        def one(k, state, action):
+            o, state, rew, dones, infos = env.step_env(
+                k, state, {a: action[i] for i, a in enumerate(agents)})
+            cost = infos["cost"] if "cost" in infos else jnp.zeros((n,))
+            success = infos["success"][0] if "success" in infos else jnp.asarray(False)
+            return stack(o), state, stack(rew), dones["__all__"], jnp.sum(cost), success
+
+        def step(carry, k):
+            obs, state, ended, ret, cost, success = carry
+            mean, _ = policy(params, obs)
+            obs, state, rew, end, c, ok = jax.vmap(one)(jax.random.split(k, C), state,
+                                                        jnp.clip(mean, low, high))
+            live = ~ended
+            ret = ret + jnp.where(live, rew.sum(-1) / n, 0.0)
+            cost = cost + jnp.where(live, c, 0.0)
+            success = jnp.where(live & end, ok, success)
+            return (obs, state, ended | end, ret, cost, success), None
+
+        zeros = jnp.zeros((C,))
+        carry = (obs, state, jnp.zeros((C,), bool), zeros, zeros, jnp.zeros((C,), bool))
+        _, _, _, ret, cost, success = jax.lax.scan(
+            step, carry, jax.random.split(jax.random.fold_in(key, 1), horizon))[0]
+        return {"curve_return": ret.mean(), "curve_success": success.mean(),
+                "curve_cost": cost.mean()}
+
+    return {"init": init, "chunk": chunk, "evaluate": evaluate, "actor": actor, "critic": critic,
+            "policy": policy,
             "values": values, "obs_dim": obs_dim, "act_dim": act_dim, "n_agents": n,
             "action_low": np.asarray(low), "action_high": np.asarray(high),
             "updates_per_chunk": per_chunk, "chunks": chunks, "groups": groups,
@@ -685,18 +772,21 @@ def setup_devices(devices: int, n_seeds: int) -> int:
 SEED_AXIS = "seeds"
 
 
-def over_seeds(fns: dict[str, Any]) -> tuple[Callable, Callable]:
-    """``init`` and ``chunk`` (of ``make_train(..., seed_axis=SEED_AXIS)``) over a leading axis
-    of seeds.
+def over_seeds(fns: dict[str, Any]) -> tuple[Callable, Callable, Callable]:
+    """``init``, ``chunk`` and ``evaluate`` (of ``make_train(..., seed_axis=SEED_AXIS)``) over
+    a leading axis of seeds (``evaluate(runners, key)``: every seed's policy on the same
+    episodes).
 
-    ``chunk`` is vmapped; ``init`` runs the seeds one after the other (``lax.map``): vmapped,
-    the orthogonal initialization would be one batched QR factorization, the jaxlib 0.10 CPU
-    kernel that can deadlock XLA's thread pool (see the module docstring).
+    ``chunk`` and ``evaluate`` are vmapped; ``init`` runs the seeds one after the other
+    (``lax.map``): vmapped, the orthogonal initialization would be one batched QR
+    factorization, the jaxlib 0.10 CPU kernel that can deadlock XLA's thread pool (see the
+    module docstring).
     """
     import jax
 
     return (lambda keys: jax.lax.map(fns["init"], keys)), \
-        jax.vmap(fns["chunk"], axis_name=SEED_AXIS)
+        jax.vmap(fns["chunk"], axis_name=SEED_AXIS), \
+        jax.vmap(lambda runner, key: fns["evaluate"](runner.params, key), in_axes=(0, None))
 
 
 def _fingerprint(args: Args, kw: dict, seed: int) -> dict:
@@ -706,6 +796,10 @@ def _fingerprint(args: Args, kw: dict, seed: int) -> dict:
         fp["encoder"] = args.encoder
     if args.saturate_mean:  # absent when off: runs trained before the option keep their print
         fp["saturate_mean"] = True
+    if args.normalize_reward:  # absent when off, as saturate_mean
+        fp["normalize_reward"] = True
+    if args.curve_episodes:  # the run's record holds its evaluation curve
+        fp["curve_episodes"] = args.curve_episodes
     return fp
 
 
@@ -791,9 +885,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
     # -- seeding: the seed alone fixes a run --------------------------------------------------
     keys = jnp.stack([jax.random.PRNGKey(s) for s in padded]).reshape(n_dev, per_dev, -1)
     devs = jax.devices("cpu")[:n_dev]
-    init_seeds, chunk_seeds = over_seeds(fns)
+    init_seeds, chunk_seeds, eval_seeds = over_seeds(fns)
     init = jax.pmap(init_seeds, devices=devs)
     chunk = jax.pmap(chunk_seeds, devices=devs, donate_argnums=0)
+    curve_eval = jax.pmap(eval_seeds, devices=devs, in_axes=(0, None))
+    curve_key = jax.random.PRNGKey(EVAL_SEED0)
 
     hint = (f"It ran {per_dev} seed(s) per device on {n_dev} device(s). A kernel that waits on "
             f"XLA's CPU thread pool from inside it (jaxlib 0.10's batched LAPACK kernels) is the "
@@ -836,6 +932,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
         limit = args.watchdog_s if not chunk_s else min(args.watchdog_s, max(60.0, 20 * max(chunk_s)))
         runner, metrics = wait(f"chunk {c + 1}/{total_chunks} (dispatch and block_until_ready)",
                                limit, lambda r=runner: jax.block_until_ready(chunk(r)))
+        if args.curve_episodes:
+            point = wait(f"evaluation curve after chunk {c + 1}", limit,
+                         lambda r=runner: jax.block_until_ready(curve_eval(r, curve_key)))
+            metrics = {**metrics, **{k: v[..., None] for k, v in point.items()}}
         leaves = wait("checkpoint (device_get)", limit,
                       lambda r=runner, m=metrics: jax.device_get((jax.tree.leaves(r), m)))
         chunk_s.append(time.time() - t0)
@@ -844,8 +944,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
         last = history[-1]["episode_return"][..., -1]
         if bar is not None:
             bar.update(steps_per_chunk)
-            if np.isfinite(last).any():
-                bar.set_postfix_str(f"return {np.nanmean(last):.2f}")
+            post = f"return {np.nanmean(last):.2f}" if np.isfinite(last).any() else ""
+            if args.curve_episodes:
+                post += f" eval {np.mean(history[-1]['curve_return']):.2f}"
+            bar.set_postfix_str(post.strip())
         # checkpoint: every seed's runner and the curve so far
         arrays = {f"leaf_{i}": np.asarray(x) for i, x in enumerate(leaves)}
         arrays.update({f"hist_{k}_{name}": v for k, h in enumerate(history) for name, v in h.items()})
@@ -874,6 +976,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
                      **{f"slot_scalar_idx_{i}": x for i, x in enumerate(v.slot_scalar)}})
     curve = {k: np.concatenate([h[k] for h in history], axis=-1).reshape(len(padded), -1)
              for k in history[0]}
+    chunk_steps = [(c + 1) * steps_per_chunk for c in range(total_chunks)]
     updates = curve["episode_return"].shape[-1]
     agent_steps = (np.arange(1, updates + 1) * fns["agent_steps_per_update"]).tolist()
     for i, s in enumerate(todo):
@@ -899,6 +1002,15 @@ def main(argv: list[str] | None = None) -> list[dict]:
                               "that ended in each update"},
             "losses": {k: curve[k][i].astype(float).tolist()
                        for k in ("policy_loss", "value_loss", "entropy", "approx_kl")},
+            **({"eval_curve": {
+                "frames": [a / fns["n_agents"] for a in chunk_steps], "agent_steps": chunk_steps,
+                "return": curve["curve_return"][i].astype(float).tolist(),
+                "success": curve["curve_success"][i].astype(float).tolist(),
+                "cost": curve["curve_cost"][i].astype(float).tolist(),
+                "episodes": args.curve_episodes,
+                "kind": f"evaluation: the deterministic policy (clipped mean) after every chunk "
+                        f"on the same {args.curve_episodes} episodes (jax_env starts from "
+                        f"PRNGKey({EVAL_SEED0}))"}} if args.curve_episodes else {}),
             "weights": "params.npz",
         }
         if args.eval_episodes and not args.scenario.startswith("jaxmarl:"):

@@ -279,6 +279,14 @@ def _summary_tables(card: dict, scenarios: list[str], labels: list[str], ns: lis
     return lines + [""]
 
 
+def run_curve(run: dict) -> dict | None:
+    """The learning curve the card shows and judges of one run: its evaluation curve where its
+    trainer records one (train.jax_ppo's ``eval_curve``: the deterministic policy after every
+    chunk on fixed episodes), else its ``curve`` (BenchMARL's in-training evaluations; SB3's
+    training episodes)."""
+    return run.get("eval_curve") or run.get("curve")
+
+
 def _is_training_curve(curve: dict | None) -> bool:
     """Whether a run's curve is of its training episodes (SB3, JAX: stochastic actions; their
     ``kind`` says so) rather than of BenchMARL's in-training evaluations."""
@@ -286,7 +294,7 @@ def _is_training_curve(curve: dict | None) -> bool:
 
 
 def _training_curve(runs: list[dict], label: str) -> bool:
-    return any(_is_training_curve(r.get("curve")) for r in runs if r["label"] == label)
+    return any(_is_training_curve(run_curve(r)) for r in runs if r["label"] == label)
 
 
 def _task_mean(card: dict, tasks: list[str], policy: str, key: str) -> str:
@@ -512,10 +520,11 @@ def _protocol(card: dict, per_task: dict[str, dict[str, list[float]]], gaps: dic
            "(`protocol.tail_improvement`), its rise as a fraction of the task's gap between "
            "the reference law and random, mean over the cell's seeds; negative: the curve fell. "
            f"**Bold**: {100 * PLATEAU_FLAG:.0f} % or more, still learning when the budget ended. "
-           "Curves: BenchMARL's in-training evaluations (deterministic actions), or the "
-           "training episodes (stochastic actions) where the column says *training*. There is "
-           "no success or cost per curve point: the tables above have them at the end of "
-           "training.", "",
+           "Curves: evaluations during training with deterministic actions (BenchMARL's "
+           "in-training evaluations; train.jax_ppo's `eval_curve`, the same "
+           "fixed episodes after every twentieth of training, with success and cost per point "
+           "in card.json), or the training episodes (stochastic actions) where the column says "
+           "*training*. The tables above have success and cost at the end of training.", "",
            "| cell | curve | " + " | ".join(tasks) + " |", "|---|---|" + "---:|" * len(tasks)]
     for c in learned:
         if c not in flat:
@@ -703,11 +712,11 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
         for r, rec in seed_rows:
             per_seed.setdefault(r["label"], []).append(
                 {"seed": r["seed"], **{k: rec[k] for k in ("success", "cost", "return") if k in rec},
-                 "normalised_return": norm.get(id(rec)), "curve": r.get("curve")})
+                 "normalised_return": norm.get(id(rec)), "curve": run_curve(r)})
         # curves, trajectories
         curves = {lab + (" (training returns)" if _training_curve(rs, lab) else ""):
-                  [(r["curve"]["frames"], r["curve"]["return"]) for r in rs
-                   if r["label"] == lab and r.get("curve")]
+                  [(run_curve(r)["frames"], run_curve(r)["return"]) for r in rs
+                   if r["label"] == lab and run_curve(r)]
                   for lab in labels}
         curves = {k: v for k, v in curves.items() if v}
         f_curves = card_plots.curves(plots / f"{sc}_curves.png", sc, curves, ref)
