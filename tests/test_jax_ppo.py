@@ -70,6 +70,7 @@ def test_the_cli_writes_the_cards_run_layout_atomically(trained):
             ("aggregation", "jax_ippo", "mlp", seed)
         assert res["task_kwargs"] == {"n_agents": 4, "max_cycles": 20, **ENV}
         assert res["agent_steps"] == 320 and res["frames"] == 80
+        assert res["cpu"] == jax_ppo.cpu_model() and res["cpu"]
         assert len(res["curve"]["return"]) == len(res["curve"]["frames"]) == 4
         rows = res["episodes"]["4"]
         assert [r["seed"] for r in rows] == [1000, 1001]

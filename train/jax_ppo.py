@@ -994,6 +994,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
             "train_s": wall / len(todo), "train_wall_s": wall, "chunk_s": chunk_s,
             "trained_with_seeds": todo,
             "devices": n_dev, "seeds_per_device": per_dev, "jax": jax.__version__,
+            "cpu": cpu_model(),
             "curve": {"frames": [a / fns["n_agents"] for a in agent_steps],
                       "agent_steps": agent_steps,
                       "return": [None if not np.isfinite(v) else float(v)
@@ -1030,6 +1031,21 @@ def main(argv: list[str] | None = None) -> list[dict]:
               f"device(s) ({per_dev} seed(s) each): {trained / wall:.0f} agent-steps/s",
               file=sys.stderr)
     return [results[s] for s in seeds]
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; else :func:`platform.processor`): XLA compiles
+    for the CPU it runs on, so a seed's weights are bit for bit the same on one CPU model, not
+    across models (docs/jax.md, Reproducibility)."""
+    import platform
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def _progress(args: Args, total: int, done: int, desc: str):
