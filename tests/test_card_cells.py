@@ -207,6 +207,7 @@ def test_gradient_steps_per_frame_of_every_cell():
     assert jo["updates"] == 320 and jo["grad_steps_per_frame"] == jx["grad_steps_per_frame"]
     # four times on obstacles (JAX MAPPO still rose by 22.5 % of its range at twice)
     assert ub(args, "jax_mappo", "obstacles")["updates"] == 640
+    assert ub(args, "jax_ippo", "rendezvous")["updates"] == 320
     tuned = bm.Args(jax_args="--epochs 10 --minibatches 32")
     assert ub(tuned, "jax_mappo")["grad_steps_per_frame"] == 320 / 2048
     with pytest.raises(ValueError, match="no update budget"):
@@ -274,9 +275,9 @@ def test_comm_effect_says_whether_messages_beat_none():
 
 def test_the_jax_budget_follows_frames_unless_given():
     assert config.jax_frames(bm.Args(), "aggregation") == 325_000
-    assert config.jax_frames(bm.Args(), "rendezvous") == 325_000
-    # path_following gets twice the budget (it still rose at 325,000), obstacles four times
-    # (JAX MAPPO still rose at 650,000)
+    # path_following and rendezvous get twice the budget (they still rose at 325,000),
+    # obstacles four times (JAX MAPPO still rose at 650,000)
+    assert config.jax_frames(bm.Args(), "rendezvous") == 650_000
     assert config.jax_frames(bm.Args(), "obstacles") == 1_300_000
     assert config.jax_frames(bm.Args(), "path_following") == 650_000
     assert config.jax_frames(bm.Args(frames=10_000), "aggregation") == 25_000
@@ -291,7 +292,7 @@ def test_the_jax_budget_follows_frames_unless_given():
         == 13_000_000
     assert card_module._jax_budget_text(args, ["aggregation", "obstacles"]) == \
         "325000 on aggregation, 1300000 on obstacles"
-    assert card_module._jax_budget_text(args, ["aggregation", "rendezvous"]) == "325000"
+    assert card_module._jax_budget_text(args, ["path_following", "rendezvous"]) == "650000"
     args = bm._resolve(bm.parse_args(bm.Args, ["--jax-frames", "400000"]))
     assert config.jax_args(args, "aggregation", "jax_ippo", [0], "/tmp/x").total_agent_steps \
         == 4_000_000

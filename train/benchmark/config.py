@@ -84,12 +84,13 @@ class Args:
     BenchMARL rounds it to whole iterations of --frames-per-batch"""
     jax_frames: int | None = None
     """training budget per JAX run in frames, on every scenario; default: the scenario's
-    JAX_BUDGET_FACTOR × --frames, so 325,000 on aggregation and rendezvous (2.5), 650,000 on
-    path_following (5) and 1,300,000 on obstacles (10) at the default 130,000: train.jax_ppo's
+    JAX_BUDGET_FACTOR × --frames, so 325,000 on aggregation (2.5), 650,000 on path_following
+    and rendezvous (5) and 1,300,000 on obstacles (10) at the default 130,000: train.jax_ppo's
     IPPO on aggregation plateaus from about 200,000 frames (docs/jax.md), the obstacle and path
     tasks still rose by 0.05-0.12 of their score's range over the last fifth of 325,000, JAX
-    MAPPO on obstacles by 0.225 over the last fifth of 650,000, and issue 22 asks every JAX cell
-    to be trained to a plateau (the card's plateau figure checks it per cell)"""
+    MAPPO on obstacles by 0.225 over the last fifth of 650,000, JAX IPPO on rendezvous by 0.157
+    over the last fifth of 325,000 (evaluation curve), and issue 22 asks every JAX cell to be
+    trained to a plateau (the card's plateau figure checks it per cell)"""
     n_agents: int = 10
     """robots per swarm in training and in the main evaluation"""
     max_cycles: int | None = None
@@ -483,12 +484,13 @@ def has_jax_cells(args: Args) -> bool:
 
 
 #: the JAX cells' budget per run, in multiples of --frames, per scenario, where --jax-frames is
-#: not given: the path task (horizon 1000) gets twice the others' (at 2.5 × the card's 130,000
+#: not given: the path task (horizon 1000) gets twice aggregation's (at 2.5 × the card's 130,000
 #: frames its JAX cells still rose by 5-12 % of the score's range over the last fifth of
-#: training, issue 22's plateau figure) and the obstacle task four times (at 5 × JAX MAPPO
-#: still rose by 22.5 %; at 10 × neither JAX cell rises by 5 %)
+#: training, issue 22's plateau figure), the obstacle task four times (at 5 × JAX MAPPO still
+#: rose by 22.5 % on its training episodes) and rendezvous twice (at 2.5 × JAX IPPO's
+#: evaluation curve still rose by 15.7 %)
 JAX_BUDGET_FACTOR = {"aggregation": 2.5, "obstacles": 10.0, "path_following": 5.0,
-                     "rendezvous": 2.5}
+                     "rendezvous": 5.0}
 #: the factor of a scenario the table does not name (a registered third-party scenario)
 JAX_BUDGET_FACTOR_DEFAULT = 2.5
 
