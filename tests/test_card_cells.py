@@ -53,12 +53,12 @@ def test_the_jax_cell_is_a_run_of_the_card(card):
     assert r["task_kwargs"] == bm._train_kwargs(args, SC)
     assert (r["label"], r["algorithm"], r["model"], r["seed"]) == ("jax_ippo/mlp", "jax_ippo",
                                                                    "mlp", 0)
-    jf = config.jax_frames(args, SC)  # 2.5 x --frames (the JAX cells train to a plateau)
-    assert jf == 500 and r["agent_steps"] == jf * args.n_agents and r["frames"] == jf
+    jf = config.jax_frames(args, SC)  # 5 x --frames on rendezvous (trained to a plateau)
+    assert jf == 1000 and r["agent_steps"] == jf * args.n_agents and r["frames"] == jf
     assert r["train_fp"] == config.jax_fingerprint(args, SC, "jax_ippo", 0)
     md = (out / "card.md").read_text()
     assert f"the JAX cells {jf} (`--jax-frames`" in md  # the budget section states it
-    assert r["update_budget"] == bm.update_budget(args, "jax_ippo")
+    assert r["update_budget"] == bm.update_budget(args, "jax_ippo", SC)
     # evaluated on the laws' seeded episodes
     data = json.loads((out / "card.json").read_text())
     n = str(args.n_agents)

@@ -283,7 +283,7 @@ def test_the_seeds_networks_are_initialized_without_a_batched_lapack_call():
                         n_envs=2)
     fns = jax_ppo.make_train(args, jax_ppo.make_env(args), seed_axis=jax_ppo.SEED_AXIS)
     keys = jax.vmap(jax.random.PRNGKey)(np.arange(5))
-    init_seeds, chunk_seeds = jax_ppo.over_seeds(fns)
+    init_seeds, chunk_seeds, eval_seeds = jax_ppo.over_seeds(fns)
     ours = lapack_batch_dims(jax.jit(init_seeds).lower(keys).as_text())
     vmapped = lapack_batch_dims(jax.jit(jax.vmap(fns["init"])).lower(keys).as_text())
     assert len(ours) == len(vmapped) >= 6  # at least one QR per dense layer (3 + 3)
@@ -291,6 +291,9 @@ def test_the_seeds_networks_are_initialized_without_a_batched_lapack_call():
     assert min(vmapped) >= 1  # what a vmapped initialization would run
     runners = jax.eval_shape(init_seeds, keys)
     assert lapack_batch_dims(jax.jit(chunk_seeds).lower(runners).as_text()) == []
+    # nor does the evaluation curve's program, vmapped over the same seeds
+    key = jax.random.PRNGKey(jax_ppo.EVAL_SEED0)
+    assert lapack_batch_dims(jax.jit(eval_seeds).lower(runners, key).as_text()) == []
 
 
 @pytest.mark.parametrize("algorithm", ["ippo", "mappo"])

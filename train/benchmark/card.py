@@ -521,7 +521,7 @@ def _protocol(card: dict, per_task: dict[str, dict[str, list[float]]], gaps: dic
            "the reference law and random, mean over the cell's seeds; negative: the curve fell. "
            f"**Bold**: {100 * PLATEAU_FLAG:.0f} % or more, still learning when the budget ended. "
            "Curves: evaluations during training with deterministic actions (BenchMARL's "
-           "in-training evaluations; train.jax_ppo's `eval_curve`, the same "
+           "in-training evaluations; the JAX trainer's evaluation curve, the same "
            "fixed episodes after every twentieth of training, with success and cost per point "
            "in card.json), or the training episodes (stochastic actions) where the column says "
            "*training*. The tables above have success and cost at the end of training.", "",
