@@ -498,15 +498,20 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
     def stack(d):
         return jnp.stack([d[a] for a in agents], axis=-2 if d[agents[0]].ndim else -1)
 
+    def step_stacked(key, state, action):
+        """One swarm's step without reset, on ``(N, ...)`` arrays: ``(obs, state, reward,
+        dones, infos)`` (``dones`` the env's dict, with ``"__all__"``)."""
+        obs, state, rew, dones, infos = env.step_env(
+            key, state, {a: action[i] for i, a in enumerate(agents)})
+        return stack(obs), state, stack(rew), dones, infos
+
     def env_step(key, state, action):
         """One swarm's step, without reset: ``(last obs, state, reward, done, truncated,
         ep_end)``."""
-        obs, state, rew, dones, infos = env.step_env(
-            key, state, {a: action[i] for i, a in enumerate(agents)})
+        obs, state, rew, dones, infos = step_stacked(key, state, action)
         done = stack(dones)
         truncated = infos["truncated"] if "truncated" in infos else jnp.zeros_like(done)
-        return stack(obs), state, stack(rew), done, truncated & args.bootstrap_truncation, \
-            dones["__all__"]
+        return obs, state, rew, done, truncated & args.bootstrap_truncation, dones["__all__"]
 
     def reset(key):
         obs, state = env.reset(key)
@@ -648,11 +653,10 @@ def make_train(args: Args, env, seed_axis: str | None = None) -> dict[str, Any]:
         obs, state = jax.vmap(reset)(jax.random.split(key, C))
 
         def one(k, state, action):
-            o, state, rew, dones, infos = env.step_env(
-                k, state, {a: action[i] for i, a in enumerate(agents)})
+            o, state, rew, dones, infos = step_stacked(k, state, action)
             cost = infos["cost"] if "cost" in infos else jnp.zeros((n,))
             success = infos["success"][0] if "success" in infos else jnp.asarray(False)
-            return stack(o), state, stack(rew), dones["__all__"], jnp.sum(cost), success
+            return o, state, rew, dones["__all__"], jnp.sum(cost), success
 
         def step(carry, k):
             obs, state, ended, ret, cost, success = carry

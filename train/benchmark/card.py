@@ -715,8 +715,8 @@ def _write_card(args: Args, out: Path, results: list[dict], analytic: dict[str, 
                  "normalised_return": norm.get(id(rec)), "curve": run_curve(r)})
         # curves, trajectories
         curves = {lab + (" (training returns)" if _training_curve(rs, lab) else ""):
-                  [(run_curve(r)["frames"], run_curve(r)["return"]) for r in rs
-                   if r["label"] == lab and run_curve(r)]
+                  [(c["frames"], c["return"]) for r in rs
+                   if r["label"] == lab and (c := run_curve(r))]
                   for lab in labels}
         curves = {k: v for k, v in curves.items() if v}
         f_curves = card_plots.curves(plots / f"{sc}_curves.png", sc, curves, ref)
